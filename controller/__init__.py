@@ -1,0 +1,1 @@
+"""The controller: the unified feedback-linearizing law, models, supervisor and the CAN node."""

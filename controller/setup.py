@@ -1,0 +1,29 @@
+"""Build the law, model and supervisor a scenario describes (shared by every runner)."""
+
+from __future__ import annotations
+
+from controller.form import ModelForm
+from controller.law import OutputGains, UnifiedLaw
+from controller.models import MecanumModel
+from controller.supervisor import ModeSupervisor
+from mecanum import config
+
+
+def mecanum_gains(gains: config.Gains) -> OutputGains:
+    """Map the scenario's gains onto eq. (control2): y1 = (x, y), y2 = theta, y3 = v2."""
+    return OutputGains(
+        y1=tuple((gains.position_p[k], gains.position_d[k]) for k in range(2)),
+        y2=((gains.orientation,),),
+        y3=((gains.transversal,),),
+    )
+
+
+def build_law(scenario: config.Scenario, model: ModelForm | None = None) -> UnifiedLaw:
+    """The unified law on the closed-form Mecanum model (or ``model``)."""
+    return UnifiedLaw(model or MecanumModel(), mecanum_gains(scenario.gains))
+
+
+def build_supervisor(scenario: config.Scenario) -> ModeSupervisor:
+    return ModeSupervisor(
+        scenario.supervisor, scenario.robot.geometry, scenario.robot.max_wheel_speed
+    )

@@ -1,0 +1,84 @@
+"""The paper's figure layout: position and orientation on top; v1, v2 and u3 below.
+
+sigma = 0 (energy-saving) is shaded grey, sigma = 1 (dexterous) orange, after the active sigma.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+MODE_COLORS = {0: ("0.85", "energy-saving (σ = 0)"), 1: ("#ffd8a8", "dexterous (σ = 1)")}
+
+
+def _shade(axes: Axes, t: np.ndarray, sigma: np.ndarray) -> None:
+    edges = np.flatnonzero(np.diff(sigma) != 0) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [len(t) - 1]])
+    for start, end in zip(starts, ends, strict=True):
+        color, _ = MODE_COLORS[int(sigma[start])]
+        axes.axvspan(t[start], t[end], color=color, lw=0, zorder=0)
+
+
+def paper_figure(columns: Sequence[str], trace: np.ndarray, title: str = "") -> Figure:
+    """Draw the figure of a trace (columns of ``deploy.metrics.TRACE_COLUMNS`` at least)."""
+    col = {name: trace[:, i] for i, name in enumerate(columns)}
+    t, sigma = col["t"], col["sigma"]
+    figure = plt.figure(figsize=(13, 7), layout="constrained")
+    grid = figure.add_gridspec(2, 6)
+    top = [figure.add_subplot(grid[0, 0:3]), figure.add_subplot(grid[0, 3:6])]
+    bottom = [figure.add_subplot(grid[1, 2 * i : 2 * i + 2]) for i in range(3)]
+    axes = [*top, *bottom]
+    for ax in axes:
+        _shade(ax, t, sigma)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("t [s]")
+        ax.set_xlim(t[0], t[-1])
+    position = top[0]
+    position.plot(t, col["x_d"], "--", color="tab:blue", label="$x_d$")
+    position.plot(t, col["x"], color="tab:blue", label="$x$")
+    position.plot(t, col["y_d"], "--", color="tab:red", label="$y_d$")
+    position.plot(t, col["y"], color="tab:red", label="$y$")
+    position.set_ylabel("$y_1$: position [m]")
+    orientation = top[1]
+    orientation.plot(t, col["theta_d"], "--", color="tab:green", label=r"$\theta_d$")
+    if "theta_ref" in col:
+        orientation.plot(
+            t, np.unwrap(col["theta_ref"]), ":", color="tab:olive", label=r"$\theta_{ref}$"
+        )
+    orientation.plot(t, np.unwrap(col["theta"]), color="tab:green", label=r"$\theta$")
+    orientation.set_ylabel(r"$y_2$: orientation [rad]")
+    for ax, name, label in zip(
+        bottom,
+        ("v1", "v2", "u3"),
+        ("$v_1$ [m/s]", "$y_3 = v_2$ [m/s]", "$u_3$ [rad/s]"),
+        strict=True,
+    ):
+        ax.plot(t, col[name], color="k", lw=1.2)
+        ax.set_ylabel(label)
+    for ax in top:
+        ax.legend(loc="best", fontsize=8)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c, _ in MODE_COLORS.values()]
+    figure.legend(
+        handles, [label for _, label in MODE_COLORS.values()], loc="outside upper right", ncols=2
+    )
+    if title:
+        figure.suptitle(title, x=0.02, ha="left")
+    return figure
+
+
+def save_paper_figure(
+    columns: Sequence[str], trace: np.ndarray, path: Path, title: str = ""
+) -> Path:
+    figure = paper_figure(columns, trace, title)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

@@ -1,0 +1,83 @@
+"""Trace columns and the figures of summary.json, computed from a trace."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from controller.supervisor import SwitchEvent
+from mecanum import config
+from mecanum.kinematics import WHEELS
+
+TRACE_COLUMNS: tuple[str, ...] = (
+    "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
+    "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
+    *(f"wheel_{w.key}" for w in WHEELS),
+)  # fmt: skip
+"""SI units and radians; wheel speeds [rad/s] from the inverse kinematics of (v1, v2, u3)."""
+
+
+def _col(trace: np.ndarray, name: str, columns: Sequence[str] = TRACE_COLUMNS) -> np.ndarray:
+    return trace[:, list(columns).index(name)]
+
+
+def energy(
+    scenario: config.Scenario, trace: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS
+) -> float:
+    """Integral of the power proxy P = F (|v1| + c_t |v2|) + T |u3| [J] (config.Energy)."""
+    spec = scenario.energy
+    power = spec.sagittal_force * (
+        np.abs(_col(trace, "v1", columns))
+        + spec.transversal_factor * np.abs(_col(trace, "v2", columns))
+    ) + spec.yaw_torque * np.abs(_col(trace, "u3", columns))
+    return float(np.trapezoid(power, _col(trace, "t", columns)))
+
+
+def position_errors(
+    trace: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS, suffix: str = ""
+) -> np.ndarray:
+    """|p_d - p| [m] per row; ``suffix`` picks another pose (``_true`` in HIL traces)."""
+    return np.hypot(
+        _col(trace, "x_d", columns) - _col(trace, "x" + suffix, columns),
+        _col(trace, "y_d", columns) - _col(trace, "y" + suffix, columns),
+    )
+
+
+def max_v2_jump(trace: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS) -> float:
+    """The largest change of v2 between the rows around any change of the active sigma [m/s]."""
+    sigma, v2 = _col(trace, "sigma", columns), _col(trace, "v2", columns)
+    switches = np.flatnonzero(np.diff(sigma) != 0) + 1
+    if switches.size == 0:
+        return 0.0
+    return float(np.max(np.abs(v2[switches] - v2[switches - 1])))
+
+
+def summarize(
+    scenario: config.Scenario,
+    trace: np.ndarray,
+    events: Sequence[SwitchEvent],
+    dexterous_trace: np.ndarray | None = None,
+    columns: Sequence[str] = TRACE_COLUMNS,
+    pose_suffix: str = "",
+) -> dict[str, Any]:
+    """The summary keys common to ``simulate`` and ``run``."""
+    t = _col(trace, "t", columns)
+    settled = t >= scenario.settle_time
+    errors = position_errors(trace, columns, pose_suffix)[settled]
+    wheels = np.column_stack([_col(trace, f"wheel_{w.key}", columns) for w in WHEELS])
+    summary: dict[str, Any] = {
+        "duration": float(t[-1]),
+        "settle_time": scenario.settle_time,
+        "peak_wheel_speed": float(np.max(np.abs(wheels))),
+        "peak_yaw_rate": float(np.max(np.abs(_col(trace, "u3", columns)))),
+        "max_v2_jump": max_v2_jump(trace, columns),
+        "rms_position_error": float(np.sqrt(np.mean(errors**2))),
+        "max_position_error": float(np.max(errors)),
+        "switches": [event.as_dict() for event in events],
+        "energy": energy(scenario, trace, columns),
+    }
+    if dexterous_trace is not None:
+        summary["energy_dexterous_only"] = energy(scenario, dexterous_trace, columns)
+    return summary

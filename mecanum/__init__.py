@@ -1,0 +1,1 @@
+"""What both ends of the bus share: wire protocol, Mecanum kinematics, config schema, errors."""

@@ -1,0 +1,367 @@
+"""The scenario schema: every key typed, bounded, documented; unknown keys rejected.
+
+Loading errors are :class:`~mecanum.errors.ConfigError` with one line naming the key path and
+the bad value, e.g. ``circle.yaml: trajectory.position.radius = -8.0: must be > 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from mecanum.errors import ConfigError
+from mecanum.kinematics import WHEELS, Geometry, Wheel
+
+Real = Annotated[float, Strict(), AllowInfNan(False)]
+"""A finite number; strings such as "1.0" are not coerced (a quoted number is a typo)."""
+StrictInt = Annotated[int, Strict()]
+Sigma = Annotated[int, Strict(), Field(ge=0, le=1)]
+Pair = tuple[Real, Real]
+
+
+def _field(default: Any = ..., description: str = "", **bounds: Any) -> Any:
+    return Field(default, description=description, **bounds)
+
+
+class Section(BaseModel):
+    """Base of every config section: frozen, strict about unknown keys and non-finite numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Robot(Section):
+    """The vehicle's geometry, limits and drive wiring."""
+
+    wheel_radius: Real = _field(description="Wheel radius r [m].", gt=0, le=1.0)
+    half_length: Real = _field(description="Half wheelbase lx [m].", gt=0, le=5.0)
+    half_width: Real = _field(description="Half track ly [m].", gt=0, le=5.0)
+    max_wheel_speed: Real = _field(
+        description="Largest wheel speed ever commanded [rad/s]; larger commands are clipped.",
+        gt=0,
+        le=1000.0,
+    )
+    gear_ratio: Real = _field(1.0, "Motor turns per wheel turn [-].", gt=0, le=1000.0)
+    directions: dict[Literal["fl", "fr", "rr", "rl"], Literal[1, -1]] = _field(
+        {"fl": 1, "fr": -1, "rr": -1, "rl": 1},
+        "Per-wheel motor direction (+1 or -1): the motors on the two sides are mirrored.",
+    )
+    node_ids: dict[Literal["fl", "fr", "rr", "rl"], StrictInt] = _field(
+        {"fl": 0, "fr": 1, "rr": 2, "rl": 3}, "CAN node ID of each wheel's drive (0..63)."
+    )
+
+    @field_validator("directions", "node_ids")
+    @classmethod
+    def _all_wheels(cls, value: dict[str, int]) -> dict[str, int]:
+        missing = [w.key for w in WHEELS if w.key not in value]
+        if missing:
+            raise ValueError(f"missing wheel(s) {', '.join(missing)}")
+        return value
+
+    @field_validator("node_ids")
+    @classmethod
+    def _node_ids_valid(cls, value: dict[str, int]) -> dict[str, int]:
+        for key, node in value.items():
+            if not 0 <= node <= 0x3F:
+                raise ValueError(f"node ID {node} of {key} outside 0..63")
+        if len(set(value.values())) != len(value):
+            raise ValueError("node IDs must be distinct")
+        return value
+
+    @property
+    def geometry(self) -> Geometry:
+        """Kinematic geometry: r and k = lx + ly."""
+        return Geometry(self.wheel_radius, self.half_length + self.half_width)
+
+    def node_id(self, wheel: Wheel) -> int:
+        """The CAN node ID of ``wheel``'s drive."""
+        return self.node_ids[wheel.key]  # type: ignore[index]
+
+    def direction(self, wheel: Wheel) -> int:
+        """+1 or -1: the sign between wheel and motor rotation."""
+        return self.directions[wheel.key]  # type: ignore[index]
+
+
+class InitialState(Section):
+    """The robot's state at t = 0: pose and the dynamic extension (v1, v2)."""
+
+    x: Real = _field(0.0, "x [m].")
+    y: Real = _field(0.0, "y [m].")
+    theta: Real = _field(0.0, "Heading theta [rad].")
+    v1: Real = _field(0.0, "Sagittal velocity v1 [m/s].")
+    v2: Real = _field(0.0, "Transversal velocity v2 [m/s].")
+
+    def as_tuple(self) -> tuple[float, float, float, float, float]:
+        """(x, y, theta, v1, v2)."""
+        return (self.x, self.y, self.theta, self.v1, self.v2)
+
+
+class CirclePath(Section):
+    """p_d(t) = center + radius [sin(omega t), -cos(omega t)] (the paper's Simulation 1)."""
+
+    type: Literal["circle"]
+    center: Pair = _field((0.0, 0.0), "Centre [m].")
+    radius: Real = _field(description="Radius [m].", gt=0)
+    omega: Real = _field(description="Angular rate [rad/s]; negative runs clockwise.")
+
+
+class LinePath(Section):
+    """p_d(t) = start + velocity t (the paper's Simulation 2)."""
+
+    type: Literal["line"]
+    start: Pair = _field(description="Position at t = 0 [m].")
+    velocity: Pair = _field(description="Constant velocity [m/s].")
+
+
+class SplinePath(Section):
+    """A C2 cubic spline through waypoints at a cruise speed, at rest at both ends."""
+
+    type: Literal["spline"]
+    waypoints: list[Pair] = _field(description="At least two points [m].", min_length=2)
+    speed: Real = _field(description="Cruise speed along the chords [m/s].", gt=0)
+    start_time: Real = _field(0.0, "Time at which the path leaves the first waypoint [s].", ge=0)
+
+    @field_validator("waypoints")
+    @classmethod
+    def _distinct(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        for i in range(1, len(points)):
+            if math.dist(points[i - 1], points[i]) == 0.0:
+                raise ValueError(f"waypoints {i - 1} and {i} coincide")
+        return points
+
+
+PositionPath = Annotated[CirclePath | LinePath | SplinePath, Field(discriminator="type")]
+
+
+class ConstantOrientation(Section):
+    """theta_d(t) = value."""
+
+    type: Literal["constant"]
+    value: Real = _field(description="Orientation [rad].")
+
+
+class LinearOrientation(Section):
+    """theta_d(t) = offset + rate t."""
+
+    type: Literal["linear"]
+    offset: Real = _field(description="Orientation at t = 0 [rad].")
+    rate: Real = _field(description="Rate [rad/s].")
+
+
+OrientationPath = Annotated[ConstantOrientation | LinearOrientation, Field(discriminator="type")]
+
+
+class Trajectory(Section):
+    """Desired outputs: position y1_d(t) and orientation y2_d(t)."""
+
+    position: PositionPath
+    orientation: OrientationPath
+
+
+class Gains(Section):
+    """Diagonal gains of eq. (control2), error index as corrected in the notes."""
+
+    position_p: Pair = _field(description="L^1_1: weight of the position error [1/s^2].")
+    position_d: Pair = _field(description="L^2_1: weight of the velocity error [1/s].")
+    orientation: Real = _field(description="L^1_2: orientation error rate [1/s].", gt=0)
+    transversal: Real = _field(description="L^1_3: decay rate of v2 [1/s].", gt=0)
+
+    @field_validator("position_p", "position_d")
+    @classmethod
+    def _positive(cls, pair: tuple[float, float]) -> tuple[float, float]:
+        if min(pair) <= 0:
+            raise ValueError("both entries must be > 0 for an exponentially stable error")
+        return pair
+
+
+class SigmaSchedule(Section):
+    """The requested mode over time: 1 dexterous, 0 energy-saving."""
+
+    initial: Sigma = _field(description="Requested sigma at t = 0 (0 or 1).")
+    switches: list[tuple[Real, Sigma]] = _field(
+        [], "[time [s], sigma] pairs, times strictly increasing."
+    )
+
+    @field_validator("switches")
+    @classmethod
+    def _increasing(cls, switches: list[tuple[float, int]]) -> list[tuple[float, int]]:
+        for i in range(1, len(switches)):
+            if switches[i][0] <= switches[i - 1][0]:
+                raise ValueError(
+                    f"switch times must increase: {switches[i][0]} after {switches[i - 1][0]}"
+                )
+        if switches and switches[0][0] < 0:
+            raise ValueError("switch times must be >= 0")
+        return switches
+
+
+class Noise(Section):
+    """Low-pass Gaussian actuation noise added to u (eq. lowpass-noise)."""
+
+    q: Real = _field(description="Intensity q of the white input mu.", ge=0)
+    k: Real = _field(description="Filter pole k [1/s].", gt=0)
+    seed: StrictInt = _field(0, "Random seed.", ge=0)
+
+
+class ControllerSettings(Section):
+    """The controller's loop and safety bounds."""
+
+    rate_hz: Real = _field(100.0, "Control rate [Hz]; also the trace's row rate.", ge=1, le=5000)
+    stale_periods: StrictInt = _field(
+        5, "Encoder data older than this many periods stops the robot.", ge=1, le=1000
+    )
+    heartbeat_timeout: Real = _field(
+        0.35, "A drive silent for longer is treated as lost [s].", gt=0, le=10
+    )
+    startup_timeout: Real = _field(
+        2.0, "How long start-up waits for all four heartbeats [s].", gt=0, le=60
+    )
+
+
+class Supervisor(Section):
+    """Keeps the active sigma away from the singularity det A_0 = -v1 = 0 (notes, point 5)."""
+
+    min_sagittal_speed: Real = _field(
+        0.4, "Energy-saving mode is activated only once |v1| reaches this [m/s].", gt=0
+    )
+    fallback_sagittal_speed: Real = _field(
+        0.15, "Energy-saving mode falls back to dexterous below this |v1| [m/s].", gt=0
+    )
+    max_yaw_rate: Real = _field(
+        2.0, "Energy-saving mode is activated only if its yaw rate stays below [rad/s].", gt=0
+    )
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> Supervisor:
+        if self.fallback_sagittal_speed >= self.min_sagittal_speed:
+            raise ValueError(
+                "fallback_sagittal_speed must be below min_sagittal_speed (hysteresis)"
+            )
+        return self
+
+
+class Energy(Section):
+    """Power proxy P = F (|v1| + c_t |v2|) + T |v3| [W]; c_t ~ 2 per the paper's citation."""
+
+    sagittal_force: Real = _field(20.0, "Resistive force of sagittal motion F [N].", ge=0)
+    transversal_factor: Real = _field(2.0, "Cost of transversal over sagittal motion c_t.", ge=0)
+    yaw_torque: Real = _field(4.0, "Resistive torque of turning T [N m].", ge=0)
+
+
+class Scenario(Section):
+    """A complete scenario: robot, initial state, references, gains, mode schedule, noise."""
+
+    duration: Real = _field(description="Simulated time [s].", gt=0, le=86400)
+    settle_time: Real = _field(0.0, "Metrics are taken after this time [s].", ge=0)
+    robot: Robot
+    initial_state: InitialState = InitialState()
+    trajectory: Trajectory
+    gains: Gains
+    sigma: SigmaSchedule
+    noise: Noise | None = _field(None, "Actuation noise; absent means none.")
+    controller: ControllerSettings = ControllerSettings()
+    supervisor: Supervisor = Supervisor()
+    energy: Energy = Energy()
+
+    @model_validator(mode="after")
+    def _times_within_run(self) -> Scenario:
+        if self.settle_time >= self.duration:
+            raise ValueError(f"settle_time {self.settle_time} must be below duration")
+        for time, _ in self.sigma.switches:
+            if time > self.duration:
+                raise ValueError(f"sigma switch at {time} s is after duration {self.duration}")
+        return self
+
+    @property
+    def period(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.controller.rate_hz
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A safe loader that refuses duplicate keys (PyYAML silently keeps the last)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    mapping: dict[Any, Any] = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node)
+        if key in mapping:
+            raise ConfigError(f"duplicate key {key!r} at line {key_node.start_mark.line + 1}")
+        mapping[key] = loader.construct_object(value_node, deep=True)
+    return mapping
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _key_path(data: Any, loc: tuple[Any, ...]) -> str:
+    """Join a pydantic error location into a key path, dropping union tags."""
+    parts: list[str] = []
+    node = data
+    for element in loc:
+        if isinstance(node, dict) and element not in node and node.get("type") == element:
+            continue  # a discriminated union's tag, not a key of the file
+        if isinstance(element, int):
+            parts.append(f"[{element}]")
+        else:
+            parts.append(("." if parts else "") + str(element))
+        try:
+            node = node[element]
+        except (KeyError, IndexError, TypeError):
+            node = None
+    return "".join(parts) or "(top level)"
+
+
+def _describe(error: Any, data: Any) -> str:
+    path = _key_path(data, tuple(error["loc"]))
+    message = error["msg"].removeprefix("Value error, ")
+    if error["type"] == "missing":
+        return f"{path}: required key is missing"
+    if error["type"] == "extra_forbidden":
+        return f"{path}: unknown key"
+    return f"{path} = {error['input']!r}: {message}"
+
+
+def validate(data: Any, source: str = "config") -> Scenario:
+    """Validate parsed YAML data into a :class:`Scenario`, or raise a one-line ConfigError."""
+    if data is None:
+        raise ConfigError(f"{source}: the file is empty")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of keys at the top level")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ConfigError(f"{source}: {_describe(errors[0], data)}{more}") from None
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except ConfigError as exc:
+        raise ConfigError(f"{path.name}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path.name}: not valid YAML{where}") from None
+    return validate(data, path.name)

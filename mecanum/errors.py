@@ -1,0 +1,36 @@
+"""One exception hierarchy for the whole stack.
+
+The CLI turns any :class:`MecanumHilError` into a one-line message and exit code 2.
+"""
+
+
+class MecanumHilError(Exception):
+    """Base of every error the stack raises on purpose."""
+
+
+class ConfigError(MecanumHilError):
+    """A scenario or robot file is malformed; the message names the key path and value."""
+
+
+class ModelError(MecanumHilError):
+    """A system does not satisfy the assumptions of the paper (relative degree, Assumptions 1-2)."""
+
+
+class ProtocolError(MecanumHilError):
+    """A CAN frame does not match the DBC (unknown ID, wrong length, non-finite value)."""
+
+
+class SafetyError(MecanumHilError):
+    """The robot was stopped for safety: stale feedback, a drive error, a singular command."""
+
+
+class SingularityError(SafetyError):
+    """The decoupling matrix A_sigma(x) is singular (eq. Atilde): no bounded command exists."""
+
+
+class StartupError(SafetyError):
+    """The drives did not come up: missing heartbeats, or an axis refused closed-loop control."""
+
+
+class InvalidSigmaError(MecanumHilError, ValueError):
+    """sigma must be exactly 0 or 1: for 0 < sigma < 1, A_sigma is singular at some v1."""

@@ -1,0 +1,52 @@
+"""Shared helpers: scenarios built in code, seeded and small."""
+
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+os.environ.setdefault("RERUN_ANALYTICS", "false")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config"
+
+BASE: dict[str, Any] = {
+    "duration": 40.0,
+    "settle_time": 10.0,
+    "robot": {
+        "wheel_radius": 0.05,
+        "half_length": 0.2,
+        "half_width": 0.15,
+        "max_wheel_speed": 50.0,
+    },
+    "initial_state": {"x": 1.0, "y": -6.5, "theta": 0.0, "v1": 0.5, "v2": 0.0},
+    "trajectory": {
+        "position": {"type": "circle", "center": [0.0, 0.0], "radius": 8.0, "omega": 0.15},
+        "orientation": {"type": "linear", "offset": 1.5707963267948966, "rate": 0.15},
+    },
+    "gains": {
+        "position_p": [1.0, 1.0],
+        "position_d": [1.0, 1.0],
+        "orientation": 0.75,
+        "transversal": 0.65,
+    },
+    "sigma": {"initial": 0, "switches": [[8.0, 1], [14.0, 0], [24.0, 1], [30.0, 0]]},
+    "controller": {"rate_hz": 100},
+}
+
+
+def scenario_data(**overrides: Any) -> dict[str, Any]:
+    """A deep copy of BASE with top-level sections replaced."""
+    data = copy.deepcopy(BASE)
+    data.update(copy.deepcopy(overrides))
+    return data
+
+
+@pytest.fixture
+def base_data() -> dict[str, Any]:
+    return scenario_data()

@@ -1,0 +1,122 @@
+"""Scenario validation: every bad file exits 2 with one line naming the key."""
+
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from deploy.cli import main
+from mecanum import config
+from mecanum.errors import ConfigError
+from tests.conftest import CONFIG, ROOT, scenario_data
+
+
+def write(tmp_path, data, name="bad.yaml"):
+    path = tmp_path / name
+    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+def mutate(path_keys, value):
+    data = scenario_data()
+    node = data
+    for key in path_keys[:-1]:
+        node = node[key]
+    node[path_keys[-1]] = value
+    return data
+
+
+BAD = [
+    ("unknown key", {**scenario_data(), "durration": 3.0}, "durration: unknown key"),
+    (
+        "negative radius",
+        mutate(["trajectory", "position", "radius"], -8.0),
+        "trajectory.position.radius = -8.0",
+    ),
+    ("sigma = 2", mutate(["sigma", "initial"], 2), "sigma.initial = 2"),
+    ("decreasing switches", mutate(["sigma", "switches"], [[10.0, 1], [5.0, 0]]), "sigma.switches"),
+    ("nan gain", mutate(["gains", "orientation"], float("nan")), "gains.orientation = nan"),
+    ("zero wheel radius", mutate(["robot", "wheel_radius"], 0.0), "robot.wheel_radius = 0.0"),
+    ("string for a number", mutate(["duration"], "60"), "duration = '60'"),
+    ("empty file", "", "the file is empty"),
+    (
+        "sigma switch value",
+        mutate(["sigma", "switches"], [[10.0, 0.5]]),
+        "sigma.switches[0][1] = 0.5",
+    ),
+    (
+        "missing section",
+        {k: v for k, v in scenario_data().items() if k != "gains"},
+        "gains: required key is missing",
+    ),
+    (
+        "unknown trajectory",
+        mutate(["trajectory", "position", "type"], "spiral"),
+        "trajectory.position",
+    ),
+    (
+        "duplicate node",
+        mutate(["robot", "node_ids"], {"fl": 1, "fr": 1, "rr": 2, "rl": 3}),
+        "robot.node_ids",
+    ),
+    (
+        "settle after end",
+        mutate(["settle_time"], 100.0),
+        "settle_time 100.0 must be below duration",
+    ),
+    ("not yaml", "duration: [1, 2\n", "not valid YAML at line"),
+    ("duplicate key", "duration: 1\nduration: 2\n", "duplicate key 'duration' at line 2"),
+    (
+        "infinite gain",
+        mutate(["gains", "position_p"], [float("inf"), 1.0]),
+        "gains.position_p[0] = inf",
+    ),
+    ("unstable gain", mutate(["gains", "position_d"], [-1.0, 1.0]), "gains.position_d"),
+]
+
+
+@pytest.mark.parametrize(("label", "data", "expected"), BAD, ids=[b[0] for b in BAD])
+def test_bad_scenario_exits_2_with_one_line_naming_the_key(tmp_path, capsys, label, data, expected):
+    path = write(tmp_path, data)
+    out = tmp_path / "out"
+    code = main(["simulate", str(path), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("mecanum-hil: error: bad.yaml: ")
+    assert expected in lines[0]
+    assert not out.exists()
+
+
+def test_missing_file_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        config.load(tmp_path / "nope.yaml")
+
+
+def test_shipped_scenarios_validate():
+    for name in ("circle.yaml", "line.yaml"):
+        scenario = config.load(CONFIG / name)
+        assert scenario.gains.orientation == 0.75 and scenario.gains.transversal == 0.65
+        assert scenario.noise is not None and scenario.noise.q == 0.4 and scenario.noise.k == 0.1
+
+
+def test_console_script_reports_without_traceback(tmp_path):
+    path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
+    result = subprocess.run(
+        [sys.executable, "-m", "deploy", "check", str(path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=False,
+    )
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "robot.wheel_radius = -1.0" in result.stderr
+
+
+def test_debug_flag_shows_the_traceback(tmp_path):
+    path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
+    with pytest.raises(ConfigError):
+        main(["--debug", "check", str(path)])

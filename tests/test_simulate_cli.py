@@ -1,0 +1,102 @@
+"""`mecanum-hil simulate` end to end on the shipped scenario and on small ones."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from deploy.cli import main
+from deploy.outputs import read_trace
+from tests.conftest import CONFIG, scenario_data
+
+REQUIRED_COLUMNS = [
+    *("t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "x", "y", "theta"),
+    *("v1", "v2", "u1", "u2", "u3", "wheel_fl", "wheel_fr", "wheel_rr", "wheel_rl"),
+]
+
+
+@pytest.fixture(scope="module")
+def circle_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("circle")
+    assert main(["simulate", str(CONFIG / "circle.yaml"), "--out", str(out), "--no-noise"]) == 0
+    return out
+
+
+def test_circle_outputs_and_bounds(circle_run):
+    columns, rows = read_trace(circle_run / "trace.csv")
+    assert set(REQUIRED_COLUMNS) <= set(columns)
+    assert len(rows) == 6001 and rows[1, 0] == pytest.approx(0.01)
+    assert np.all(np.isfinite(rows))
+    wheels = rows[:, [columns.index(f"wheel_{w}") for w in ("fl", "fr", "rr", "rl")]]
+    assert np.max(np.abs(wheels)) <= 50.0
+    summary = json.loads((circle_run / "summary.json").read_text())
+    for key in (
+        "controller",
+        "duration",
+        "peak_wheel_speed",
+        "max_v2_jump",
+        "rms_position_error",
+        "switches",
+        "energy",
+        "energy_dexterous_only",
+    ):
+        assert key in summary
+    assert summary["peak_wheel_speed"] == pytest.approx(np.max(np.abs(wheels)))
+    assert summary["rms_position_error"] < 1e-3
+    assert summary["energy"] < summary["energy_dexterous_only"]
+    # the start is deferred too: energy-saving is requested at t = 0 but v1(0) is below the bound
+    assert [s["to"] for s in summary["switches"]] == [0, 1, 0, 1, 0]
+    assert summary["switches"][0]["t_requested"] == 0.0 < summary["switches"][0]["t_active"]
+    assert all(
+        set(s) == {"t_requested", "t_active", "from", "to", "reason"} for s in summary["switches"]
+    )
+    assert (circle_run / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_redraws_the_figure(circle_run, capsys):
+    figure = circle_run / "figure.png"
+    figure.unlink()
+    assert main(["plot", str(circle_run)]) == 0
+    assert figure.stat().st_size > 10_000
+
+
+def test_naive_baseline_reports_its_v2_jump(tmp_path):
+    data = scenario_data(duration=20.0, sigma={"initial": 0, "switches": [[6.0, 1], [12.0, 0]]})
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o"), "--controller", "naive"]) == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["controller"] == "naive" and summary["max_v2_jump"] > 1.0
+
+
+def test_same_seed_same_trace_byte_for_byte(tmp_path):
+    data = scenario_data(
+        duration=8.0,
+        settle_time=1.0,
+        noise={"q": 0.4, "k": 0.1, "seed": 5},
+        sigma={"initial": 0, "switches": [[3.0, 1], [5.0, 0]]},
+    )
+    traces = []
+    for run, seed in enumerate((5, 5, 6)):
+        data["noise"]["seed"] = seed
+        path = tmp_path / f"s{run}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        assert main(["simulate", str(path), "--out", str(tmp_path / f"o{run}")]) == 0
+        traces.append((tmp_path / f"o{run}" / "trace.csv").read_bytes())
+    assert traces[0] == traces[1]
+    assert traces[0] != traces[2]
+
+
+def test_check_prints_the_resolved_configuration(capsys):
+    assert main(["check", str(CONFIG / "line.yaml")]) == 0
+    resolved = json.loads(capsys.readouterr().out)
+    assert resolved["supervisor"]["min_sagittal_speed"] == 0.2
+    assert resolved["controller"]["stale_periods"] == 5
+
+
+def test_schema_is_json_schema(capsys):
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert schema["additionalProperties"] is False
+    assert "duration" in schema["required"]
