@@ -50,6 +50,73 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from deploy.launcher import InProcessRun
+    from deploy.outputs import RunDirectory
+    from deploy.progress import progress_bar
+
+    scenario = config.load(args.config)
+    out = RunDirectory(args.out)
+    out.begin()
+    if args.processes:
+        from deploy.processes import run_processes
+
+        summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
+    else:
+        run = InProcessRun(scenario, out, noise=not args.no_noise, operator_port=args.operator_port)
+        if run.operator_url:
+            print(f"operator channel on {run.operator_url}", file=sys.stderr)
+        label = f"run {Path(args.config).name}" + (" (real time)" if args.realtime else "")
+        with progress_bar(scenario.duration, label) as update:
+            summary = run.run(realtime=args.realtime, progress=update)
+    _print_run(summary, out.path)
+    return 0 if summary.get("stop_reason") is None else 1
+
+
+def _print_run(summary: dict[str, object], path: Path) -> None:
+    rms = summary.get("rms_position_error")
+    rms_text = "n/a" if rms is None else f"{float(rms) * 1000:.1f} mm"  # type: ignore[arg-type]
+    print(
+        f"{summary['mode']}: {summary['duration']:.2f} s simulated in {summary['wall_time']:.2f} s "
+        f"({summary['realtime_factor']:.1f}x), rms position error (true pose) {rms_text}, "
+        f"frames tx {summary['frames_tx']}, bus load {100 * float(summary['bus_load']):.1f} %"  # type: ignore[arg-type]
+    )
+    if summary.get("stop_reason"):
+        print(f"stopped: {summary['stop_reason']}")
+    print(f"outputs in {path}/: trace.csv summary.json can.log figure.png")
+
+
+def _controller(args: argparse.Namespace) -> int:
+    from deploy.nodes import run_controller
+    from deploy.outputs import RunDirectory
+
+    scenario = config.load(args.config)
+    out = RunDirectory(args.out)
+    out.begin()
+    interface = args.interface or scenario.bus.interface
+    channel = args.channel or scenario.bus.channel
+    summary = run_controller(scenario, interface, channel, out, args.start_at, args.operator_port)
+    if summary["stop_reason"]:
+        print(f"stopped: {summary['stop_reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _firmware(args: argparse.Namespace) -> int:
+    from deploy.nodes import run_firmware
+    from deploy.outputs import RunDirectory
+
+    scenario = config.load(args.config)
+    out = None
+    if args.out:
+        out = RunDirectory(args.out)
+        out.path.mkdir(parents=True, exist_ok=True)
+    interface = args.interface or scenario.bus.interface
+    channel = args.channel or scenario.bus.channel
+    run_firmware(scenario, interface, channel, out, args.start_at, not args.no_noise, args.duration)
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
     scenario = config.load(args.config)
     print(json.dumps(scenario.model_dump(mode="json"), indent=2))
@@ -89,6 +156,43 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--controller", choices=("unified", "naive"), default="unified")
     simulate.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     simulate.set_defaults(handler=_simulate)
+
+    run = commands.add_parser("run", help="controller + firmware simulator over a CAN bus")
+    run.add_argument("config", help="scenario YAML file")
+    run.add_argument("--out", required=True, help="output directory")
+    mode = run.add_mutually_exclusive_group()
+    mode.add_argument("--realtime", action="store_true", help="pace by the wall clock")
+    mode.add_argument(
+        "--processes", action="store_true", help="controller and firmware as separate processes"
+    )
+    run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
+    run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
+    run.set_defaults(handler=_run)
+
+    node_options = argparse.ArgumentParser(add_help=False)
+    node_options.add_argument("config", help="scenario or robot YAML file")
+    node_options.add_argument("--interface", help="python-can interface (default: bus.interface)")
+    node_options.add_argument("--channel", help="python-can channel (default: bus.channel)")
+    node_options.add_argument("--start-at", type=float, help=argparse.SUPPRESS)
+
+    controller = commands.add_parser(
+        "controller", parents=[node_options], help="the controller node alone, in real time"
+    )
+    controller.add_argument("--out", default="runs/controller", help="output directory")
+    controller.add_argument(
+        "--operator-port", type=int, default=None, help="override operator.port"
+    )
+    controller.set_defaults(handler=_controller)
+
+    firmware = commands.add_parser(
+        "firmware-sim",
+        parents=[node_options],
+        help="the simulated motor drives alone, in real time",
+    )
+    firmware.add_argument("--out", help="directory for plant.csv (the true pose)")
+    firmware.add_argument("--no-noise", action="store_true")
+    firmware.add_argument("--duration", type=float, help="stop after this many seconds")
+    firmware.set_defaults(handler=_firmware)
 
     check = commands.add_parser("check", help="validate a scenario and print it resolved")
     check.add_argument("config")

@@ -73,8 +73,9 @@ def summarize(
         "peak_wheel_speed": float(np.max(np.abs(wheels))),
         "peak_yaw_rate": float(np.max(np.abs(_col(trace, "u3", columns)))),
         "max_v2_jump": max_v2_jump(trace, columns),
-        "rms_position_error": float(np.sqrt(np.mean(errors**2))),
-        "max_position_error": float(np.max(errors)),
+        # None when the run ended before settle_time (a stop): no settled figure exists.
+        "rms_position_error": float(np.sqrt(np.mean(errors**2))) if errors.size else None,
+        "max_position_error": float(np.max(errors)) if errors.size else None,
         "switches": [event.as_dict() for event in events],
         "energy": energy(scenario, trace, columns),
     }

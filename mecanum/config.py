@@ -260,6 +260,69 @@ class Energy(Section):
     yaw_torque: Real = _field(4.0, "Resistive torque of turning T [N m].", ge=0)
 
 
+class Drive(Section):
+    """The motor drives (ODrive-like axes) and their simulation."""
+
+    velocity_time_constant: Real = _field(
+        0.02, "Velocity loop modelled as a first-order lag with this time constant [s].", gt=0, le=5
+    )
+    input_mode: Literal["vel_ramp", "passthrough"] = _field(
+        "vel_ramp", "VEL_RAMP limits the setpoint's rate; PASSTHROUGH follows it at once."
+    )
+    vel_ramp_rate: Real = _field(100.0, "Setpoint ramp in VEL_RAMP mode [rev/s^2].", gt=0)
+    vel_limit: Real = _field(20.0, "Drive velocity limit, sent with Set_Limits [rev/s].", gt=0)
+    current_limit: Real = _field(10.0, "Drive current limit, sent with Set_Limits [A].", gt=0)
+    counts_per_rev: StrictInt = _field(8192, "Encoder resolution [counts/rev].", ge=1)
+    encoder_period: Real = _field(
+        0.01, "Period of the cyclic Get_Encoder_Estimates [s].", ge=0.001, le=1
+    )
+    heartbeat_period: Real = _field(0.1, "Period of the cyclic Heartbeat [s].", ge=0.001, le=10)
+    watchdog_timeout: Real = _field(
+        0.2,
+        "A drive with no frame for this long disarms (WATCHDOG_TIMER_EXPIRED) [s].",
+        gt=0,
+        le=10,
+    )
+    physics_step: Real = _field(
+        0.001, "Integration step of the simulated axes and plant [s].", ge=1e-5, le=0.01
+    )
+
+
+class Bus(Section):
+    """Where the CAN frames go."""
+
+    interface: Literal["virtual", "socketcan", "remote", "udp_multicast"] = _field(
+        "virtual", "python-can interface."
+    )
+    channel: str = _field(
+        "mecanum-hil", "python-can channel (e.g. can0 for socketcan).", min_length=1
+    )
+    bitrate: StrictInt = _field(
+        1_000_000, "Bus bitrate [bit/s], for bus-load figures and can-up.", ge=10_000, le=1_000_000
+    )
+
+
+class Operator(Section):
+    """The operator command channel (line protocol)."""
+
+    host: str = _field("127.0.0.1", "TCP address to serve on; anything but loopback needs a token.")
+    port: StrictInt = _field(7700, "TCP port (0 picks a free one).", ge=0, le=65535)
+    token: str | None = _field(
+        None, "Shared secret a client presents with AUTH before commands.", min_length=8
+    )
+    serial_url: str | None = _field(
+        None, "pyserial URL of a radio link (e.g. /dev/ttyUSB0, loop://)."
+    )
+    enabled: bool = _field(True, "Serve the TCP channel during run and controller.")
+    max_connections: StrictInt = _field(8, "Simultaneous TCP clients.", ge=1, le=1000)
+
+    @model_validator(mode="after")
+    def _token_off_loopback(self) -> Operator:
+        if self.host not in ("127.0.0.1", "::1", "localhost") and self.token is None:
+            raise ValueError(f"host {self.host} is not loopback: a token is required")
+        return self
+
+
 class Scenario(Section):
     """A complete scenario: robot, initial state, references, gains, mode schedule, noise."""
 
@@ -274,14 +337,21 @@ class Scenario(Section):
     controller: ControllerSettings = ControllerSettings()
     supervisor: Supervisor = Supervisor()
     energy: Energy = Energy()
+    drive: Drive = Drive()
+    bus: Bus = Bus()
+    operator: Operator = Operator()
 
     @model_validator(mode="after")
     def _times_within_run(self) -> Scenario:
         if self.settle_time >= self.duration:
-            raise ValueError(f"settle_time {self.settle_time} must be below duration")
+            raise ValueError(
+                f"settle_time {self.settle_time} must be below duration {self.duration}"
+            )
         for time, _ in self.sigma.switches:
             if time > self.duration:
-                raise ValueError(f"sigma switch at {time} s is after duration {self.duration}")
+                raise ValueError(
+                    f"sigma.switches: switch at {time} s is after duration {self.duration}"
+                )
         return self
 
     @property
@@ -332,6 +402,8 @@ def _describe(error: Any, data: Any) -> str:
         return f"{path}: required key is missing"
     if error["type"] == "extra_forbidden":
         return f"{path}: unknown key"
+    if isinstance(error["input"], dict):  # a check across keys: the message names them
+        return message if not error["loc"] else f"{path}: {message}"
     return f"{path} = {error['input']!r}: {message}"
 
 

@@ -17,7 +17,15 @@ class ModelError(MecanumHilError):
 
 
 class ProtocolError(MecanumHilError):
-    """A CAN frame does not match the DBC (unknown ID, wrong length, non-finite value)."""
+    """A CAN frame does not match the DBC (unknown ID, wrong length, non-finite value).
+
+    ``kind`` names the defect for counting: ``unknown_id``, ``wrong_length``, ``non_finite``,
+    ``extended_id``, ``error_frame``, ``out_of_range``, ``unexpected_node``.
+    """
+
+    def __init__(self, message: str, kind: str = "invalid") -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 class SafetyError(MecanumHilError):

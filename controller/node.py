@@ -1,0 +1,420 @@
+"""The controller node: one control period's work between the bus and the law.
+
+Each period: latest encoder estimates -> wheel angles and speeds -> odometry pose; the mode
+supervisor and the unified law; the dynamic extension (v1, v2) integrated; inverse kinematics;
+four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale encoder data, a silent drive or a
+drive error stops the robot (zero velocity, then IDLE) and records why. The node never reads a
+clock: each step is given its time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import can
+
+from controller.form import ModelForm, check_sigma
+from controller.odometry import Odometry
+from controller.setup import build_law, build_supervisor
+from controller.supervisor import MODE_NAMES
+from controller.trajectories import Reference, SigmaSchedule
+from mecanum import config
+from mecanum.errors import ProtocolError, SafetyError, SingularityError, StartupError
+from mecanum.kinematics import WHEELS, inverse
+from mecanum.protocol import (
+    AxisState,
+    Codec,
+    Command,
+    ControlMode,
+    InputMode,
+    WheelScaling,
+    error_names,
+)
+
+log = logging.getLogger(__name__)
+
+SEND_ATTEMPTS = 3
+RECORD_COLUMNS: tuple[str, ...] = (
+    "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
+    "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
+    *(f"wheel_{w.key}" for w in WHEELS),
+    *(f"wheel_meas_{w.key}" for w in WHEELS),
+)  # fmt: skip
+"""One row per running period: odometry pose, commanded and measured wheel speeds [rad/s]."""
+
+
+class NodeState(Enum):
+    STARTING = "starting"
+    """Waiting for the four heartbeats."""
+    ARMING = "arming"
+    """Configured the drives, waiting for CLOSED_LOOP_CONTROL."""
+    RUNNING = "running"
+    PAUSED = "paused"
+    """Operator STOP: wheels held at zero, reference time frozen, drives armed."""
+    STOPPED = "stopped"
+    """Safety stop: wheels zeroed and drives set IDLE."""
+
+
+@dataclass
+class DriveView:
+    """What the controller last heard from one drive (times on the node's clock [s])."""
+
+    node: int
+    heartbeat_at: float | None = None
+    state: int = AxisState.UNDEFINED
+    errors: int = 0
+    encoder_at: float | None = None
+    position: float = 0.0  # [rev]
+    velocity: float = 0.0  # [rev/s]
+
+
+@dataclass
+class Counters:
+    frames_tx: int = 0
+    frames_rx: int = 0
+    clipped_commands: int = 0
+    send_retries: int = 0
+    bad_frames: Counter[str] = field(default_factory=Counter)
+
+
+class ControllerNode:
+    """Runs the unified law against four CAN Simple drives."""
+
+    def __init__(
+        self,
+        scenario: config.Scenario,
+        bus: can.BusABC,
+        codec: Codec | None = None,
+        model: ModelForm | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.bus = bus
+        self.codec = codec or Codec()
+        robot = scenario.robot
+        self.geometry = robot.geometry
+        self.scaling = WheelScaling.of(robot)
+        self.period = scenario.period
+        self.law = build_law(scenario, model)
+        self.supervisor = build_supervisor(scenario)
+        self.reference = Reference(scenario.trajectory)
+        self.schedule = SigmaSchedule(scenario.sigma)
+        self.drives = {robot.node_id(w): DriveView(robot.node_id(w)) for w in WHEELS}
+        self.wheel_of = {robot.node_id(w): w for w in WHEELS}
+        start = scenario.initial_state
+        self.odometry = Odometry(self.geometry, (start.x, start.y, start.theta))
+        self.v1, self.v2 = start.v1, start.v2
+        self.state = NodeState.STARTING
+        self.started_at: float | None = None
+        self.phase_since = 0.0
+        self.running_steps = 0
+        """Periods run so far: the reference time is running_steps * period [s]."""
+        self.counters = Counters()
+        self.stop_reason: str | None = None
+        self.stop_time: float | None = None
+        self.last_command = (0.0, 0.0, 0.0, 0.0)
+        self._lock = threading.Lock()
+        self._mode_override: int | None = None
+        self._pause_requested = False
+        self._last_sigma = (0, 0)
+
+    # -- operator interface (thread-safe) -------------------------------------------------
+    def request_mode(self, sigma: int) -> None:
+        with self._lock:
+            self._mode_override = check_sigma(sigma)
+
+    def pause(self) -> None:
+        with self._lock:
+            self._pause_requested = True
+
+    def resume(self) -> None:
+        with self._lock:
+            self._pause_requested = False
+
+    @property
+    def tau(self) -> float:
+        """Reference time [s]: advances only while running (frozen while paused)."""
+        return self.running_steps * self.period
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            supervisor = self.supervisor.status()
+            x, y, theta = self.odometry.pose
+            return {
+                "state": self.state.value,
+                **supervisor,
+                "t": round(self.tau, 4),
+                "pose": [round(x, 4), round(y, 4), round(theta, 4)],
+                "v1": round(self.v1, 4),
+                "v2": round(self.v2, 4),
+                "stop_reason": self.stop_reason,
+            }
+
+    # -- the period ----------------------------------------------------------------------
+    def step(self, t: float) -> tuple[float, ...] | None:
+        """One period at node time t [s]; returns a RECORD_COLUMNS row while running."""
+        self._drain(t)
+        if self.state is NodeState.STARTING:
+            self._starting(t)
+            return None
+        if self.state is NodeState.ARMING:
+            self._arming(t)
+            return None
+        if self.state is NodeState.STOPPED:
+            return None
+        fault = self._fault(t)
+        if fault is not None:
+            self.safe_stop(fault, t)
+            return None
+        with self._lock:
+            pause, override = self._pause_requested, self._mode_override
+        if pause:
+            if self.state is NodeState.RUNNING:
+                self.v1 = self.v2 = 0.0
+            self.state = NodeState.PAUSED
+            self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
+            return None
+        self.state = NodeState.RUNNING
+        try:
+            return self._control(t, override)
+        except SingularityError as exc:
+            self.safe_stop(f"singular command: {exc}", t)
+            return None
+        except SafetyError as exc:
+            self.safe_stop(str(exc), t)
+            return None
+
+    def _control(self, t: float, override: int | None) -> tuple[float, ...]:
+        tau, h = self.tau, self.period
+        sample = self.reference(tau)
+        requested = self.schedule(tau) if override is None else override
+        angles = {
+            self.wheel_of[n]: self.scaling.to_wheel(self.wheel_of[n], d.position)
+            for n, d in self.drives.items()
+        }
+        px, py, theta = self.odometry.update(angles)
+        x = [px, py, theta, self.v1, self.v2]
+
+        def probe() -> list[float]:
+            return self.law.control(x, 0, (sample.x, sample.y), (sample.theta,))
+
+        with self._lock:
+            decision = self.supervisor.step(tau, x, requested, sample, probe)
+        theta_ref = decision.orientation(sample)
+        u1, u2, u3 = self.law.control(x, decision.sigma, (sample.x, sample.y), (theta_ref,))
+        wheels = inverse(self.geometry, self.v1, self.v2, u3)
+        peak = max(abs(w) for w in wheels)
+        limit = self.scenario.robot.max_wheel_speed
+        if peak > limit:
+            # Scale the twist, not single wheels, so the robot keeps its direction of motion; the
+            # extension states take the scaled values so the law does not wind up.
+            scale = limit / peak
+            wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
+            self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
+            self.counters.clipped_commands += 1
+        self._send_wheels(wheels, t)
+        measured = tuple(
+            self.scaling.to_wheel(self.wheel_of[n], self.drives[n].velocity) for n in self.drives
+        )
+        measured_by_wheel = dict(
+            zip((self.wheel_of[n] for n in self.drives), measured, strict=True)
+        )
+        row = (
+            tau, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref[0],
+            px, py, theta, self.v1, self.v2, u1, u2, u3, *wheels,
+            *(measured_by_wheel[w] for w in WHEELS),
+        )  # fmt: skip
+        self.v1 += u1 * h
+        self.v2 += u2 * h
+        self.running_steps += 1
+        return row
+
+    # -- start-up --------------------------------------------------------------------------
+    def _starting(self, t: float) -> None:
+        if self.started_at is None:
+            self.started_at = t
+        missing = [n for n, d in self.drives.items() if d.heartbeat_at is None]
+        if not missing:
+            self._configure_drives(t)
+            self.state = NodeState.ARMING
+            self.phase_since = t
+            return
+        if t - self.started_at > self.scenario.controller.startup_timeout:
+            names = ", ".join(self._label(n) for n in missing)
+            timeout = self.scenario.controller.startup_timeout
+            raise StartupError(f"no heartbeat from node ID(s) {names} within {timeout} s")
+
+    def _configure_drives(self, t: float) -> None:
+        drive = self.scenario.drive
+        input_mode = InputMode.VEL_RAMP if drive.input_mode == "vel_ramp" else InputMode.PASSTHROUGH
+        for node in self.drives:
+            self._send(self.codec.encode(Command.CLEAR_ERRORS, node, {"Identify": 0}))
+            self._send(
+                self.codec.encode(
+                    Command.SET_LIMITS,
+                    node,
+                    {"Velocity_Limit": drive.vel_limit, "Current_Limit": drive.current_limit},
+                )
+            )
+            self._send(
+                self.codec.encode(
+                    Command.SET_CONTROLLER_MODE,
+                    node,
+                    {
+                        "Control_Mode": int(ControlMode.VELOCITY_CONTROL),
+                        "Input_Mode": int(input_mode),
+                    },
+                )
+            )
+            self._send(
+                self.codec.encode(
+                    Command.SET_INPUT_VEL, node, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0}
+                )
+            )
+            self._send(
+                self.codec.encode(
+                    Command.SET_AXIS_STATE,
+                    node,
+                    {"Axis_Requested_State": int(AxisState.CLOSED_LOOP_CONTROL)},
+                )
+            )
+
+    def _arming(self, t: float) -> None:
+        self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
+        armed = [
+            d.state == AxisState.CLOSED_LOOP_CONTROL
+            and not d.errors
+            and d.heartbeat_at is not None
+            and d.heartbeat_at > self.phase_since
+            for d in self.drives.values()
+        ]
+        fresh = all(d.encoder_at is not None for d in self.drives.values())
+        if all(armed) and fresh:
+            self.state = NodeState.RUNNING
+            return
+        if t - self.phase_since > self.scenario.controller.startup_timeout:
+            refusing = [
+                f"{self._label(d.node)} in {state_name(d.state)}, errors {error_names(d.errors)}"
+                for d, ok in zip(self.drives.values(), armed, strict=True)
+                if not ok
+            ]
+            raise StartupError(
+                f"node ID(s) {', '.join(refusing)} did not enter CLOSED_LOOP_CONTROL"
+            )
+
+    def _label(self, node: int) -> str:
+        return f"{node} ({self.wheel_of[node].key})"
+
+    # -- safety ----------------------------------------------------------------------------
+    def _fault(self, t: float) -> str | None:
+        """Why the robot must stop now, or None."""
+        controller = self.scenario.controller
+        stale_after = controller.stale_periods * self.period
+        for node, drive in self.drives.items():
+            if (
+                drive.heartbeat_at is not None
+                and t - drive.heartbeat_at > controller.heartbeat_timeout
+            ):
+                silence = 1000 * (t - drive.heartbeat_at)
+                return f"drive node {self._label(node)} silent: no heartbeat for {silence:.0f} ms"
+            if drive.errors or drive.state != AxisState.CLOSED_LOOP_CONTROL:
+                return (
+                    f"drive node {self._label(node)} reports {state_name(drive.state)}, "
+                    f"errors {error_names(drive.errors)}"
+                )
+            if drive.encoder_at is None or t - drive.encoder_at > stale_after + 1e-9:
+                age = math.inf if drive.encoder_at is None else t - drive.encoder_at
+                return f"stale encoder data from node {self._label(node)}: {1000 * age:.0f} ms old"
+        return None
+
+    def safe_stop(self, reason: str, t: float) -> None:
+        """Zero the wheels, then set every drive IDLE; remember why (first reason wins)."""
+        if self.state is NodeState.STOPPED:
+            return
+        log.warning("safety stop at t=%.3f: %s", t, reason)
+        self.stop_reason = self.stop_reason or reason
+        self.stop_time = t
+        self.v1 = self.v2 = 0.0
+        for node in self.drives:
+            for message in (
+                self.codec.encode(
+                    Command.SET_INPUT_VEL, node, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0}
+                ),
+                self.codec.encode(
+                    Command.SET_AXIS_STATE, node, {"Axis_Requested_State": int(AxisState.IDLE)}
+                ),
+            ):
+                try:
+                    self._send(message)
+                except SafetyError:
+                    log.error("could not send %s to node %d during the stop", message, node)
+        self.state = NodeState.STOPPED
+
+    # -- bus -------------------------------------------------------------------------------
+    def _drain(self, t: float) -> None:
+        while True:
+            message = self.bus.recv(timeout=0.0)
+            if message is None:
+                return
+            self.counters.frames_rx += 1
+            try:
+                frame = self.codec.decode(message)
+            except ProtocolError as exc:
+                self.counters.bad_frames[exc.kind] += 1
+                continue
+            drive = self.drives.get(frame.node)
+            if drive is None:
+                self.counters.bad_frames["unexpected_node"] += 1
+                continue
+            if frame.remote:
+                continue
+            if frame.command is Command.HEARTBEAT:
+                drive.heartbeat_at = t
+                drive.state = int(frame.signals["Axis_State"])
+                drive.errors = int(frame.signals["Axis_Error"])
+            elif frame.command is Command.GET_ENCODER_ESTIMATES:
+                drive.encoder_at = t
+                drive.position = float(frame.signals["Pos_Estimate"])
+                drive.velocity = float(frame.signals["Vel_Estimate"])
+            # host-bound commands from another host, or Get_Error replies: nothing to do
+
+    def _send(self, message: can.Message) -> None:
+        for attempt in range(SEND_ATTEMPTS):
+            try:
+                self.bus.send(message)
+                self.counters.frames_tx += 1
+                return
+            except can.CanError as exc:
+                self.counters.send_retries += 1
+                log.warning("send attempt %d failed: %s", attempt + 1, exc)
+        raise SafetyError(
+            f"bus send failed {SEND_ATTEMPTS} times (frame 0x{message.arbitration_id:03X})"
+        )
+
+    def _send_wheels(self, wheels: Sequence[float], t: float) -> None:
+        for wheel, speed in zip(WHEELS, wheels, strict=True):
+            rev_s = self.scaling.to_motor(wheel, speed)
+            node = self.scenario.robot.node_id(wheel)
+            self._send(
+                self.codec.encode(
+                    Command.SET_INPUT_VEL, node, {"Input_Vel": rev_s, "Input_Torque_FF": 0.0}
+                )
+            )
+        self.last_command = tuple(wheels)  # type: ignore[assignment]
+
+
+def state_name(state: int) -> str:
+    """IDLE, CLOSED_LOOP_CONTROL, ... or the raw number of a state the stack does not use."""
+    try:
+        return AxisState(state).name
+    except ValueError:
+        return f"state {state}"
+
+
+__all__ = ["MODE_NAMES", "RECORD_COLUMNS", "ControllerNode", "NodeState"]

@@ -1,0 +1,53 @@
+"""can.log: every frame on the bus in python-can's candump-format log (cantools decode reads it)."""
+
+from __future__ import annotations
+
+import copy
+import threading
+from pathlib import Path
+
+import can
+from can.io import CanutilsLogWriter
+
+from mecanum.protocol import frame_bits
+
+CAN_LOG = "can.log"
+
+
+class BusLog:
+    """A flushed, thread-safe candump log; timestamps from the run's clock [s]."""
+
+    def __init__(self, path: Path, channel: str = "can0", flush_every: int = 400) -> None:
+        self.path = path
+        self._writer = CanutilsLogWriter(str(path), channel=channel)
+        self._lock = threading.Lock()
+        self._pending = 0
+        self._flush_every = flush_every
+        self.frames = 0
+        self.bits = 0
+
+    def record(self, message: can.Message, timestamp: float | None = None, rx: bool = True) -> None:
+        """Log a frame; ``rx`` marks it received by the host (R) rather than sent (T)."""
+        entry = copy.copy(message)
+        if timestamp is not None:
+            entry.timestamp = timestamp
+        entry.channel = None
+        entry.is_rx = rx
+        with self._lock:
+            self._writer.on_message_received(entry)
+            self.frames += 1
+            self.bits += frame_bits(0 if message.is_remote_frame else len(message.data))
+            self._pending += 1
+            if self._pending >= self._flush_every:
+                self._writer.file.flush()
+                self._pending = 0
+
+    def flush(self) -> None:
+        with self._lock:
+            if not self._writer.file.closed:
+                self._writer.file.flush()
+            self._pending = 0
+
+    def close(self) -> None:
+        with self._lock:
+            self._writer.stop()

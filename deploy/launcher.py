@@ -1,0 +1,300 @@
+"""Runs of the nodes: lockstep simulated time, real time in one process, or separate processes.
+
+In lockstep the launcher owns the clock and steps firmware then controller every period over
+python-can's virtual bus: deterministic for a seed and as fast as the CPU allows. In real time
+each node is paced by ``time.monotonic()``; the node code is the same in both.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import can
+import numpy as np
+
+from controller.node import RECORD_COLUMNS, ControllerNode, NodeState
+from deploy.buses import TappedBus, open_bus, unique_channel
+from deploy.buslog import CAN_LOG, BusLog
+from deploy.metrics import summarize
+from deploy.outputs import RunDirectory, TraceWriter
+from firmware_sim.node import FirmwareNode
+from mecanum import config
+
+log = logging.getLogger(__name__)
+
+TRUTH_COLUMNS = ("x_true", "y_true", "theta_true")
+NODE_COLUMNS: tuple[str, ...] = (*RECORD_COLUMNS, "t_node")
+"""A controller's own trace: its record and the node time [s] of each row."""
+HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *TRUTH_COLUMNS)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, delivered like Ctrl-C so that the same clean-up runs."""
+
+
+@contextmanager
+def termination_as_interrupt() -> Iterator[None]:
+    """While active, SIGTERM raises :class:`Terminated` in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_terminated(signum: int, frame: FrameType | None) -> None:
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@dataclass
+class LoopTiming:
+    """Real-time pacing figures of the controller loop [s]."""
+
+    jitter: list[float] = field(default_factory=list)
+    deadline_misses: int = 0
+
+    def figures(self) -> dict[str, Any]:
+        if not self.jitter:
+            return {"deadline_misses": self.deadline_misses}
+        values = np.abs(np.array(self.jitter)) * 1000.0
+        return {
+            "deadline_misses": self.deadline_misses,
+            "jitter_ms": {
+                "p50": float(np.percentile(values, 50)),
+                "p99": float(np.percentile(values, 99)),
+                "max": float(values.max()),
+            },
+        }
+
+
+def paced_loop(
+    period: float, start: float, step: Callable[[float], bool], timing: LoopTiming | None = None
+) -> int:
+    """Call ``step(t)`` every ``period`` [s] from monotonic ``start`` until it returns False.
+
+    Deadlines are absolute (no drift); a step that ends after the next deadline is a miss.
+    Returns the number of steps.
+    """
+    k = 0
+    while True:
+        deadline = start + k * period
+        delay = deadline - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        now = time.monotonic()
+        if timing is not None:
+            timing.jitter.append(now - deadline)
+        if not step(now - start):
+            return k + 1
+        if timing is not None and time.monotonic() > deadline + period:
+            timing.deadline_misses += 1
+        k += 1
+
+
+class InProcessRun:
+    """Firmware simulator and controller in one process over a virtual bus."""
+
+    def __init__(
+        self,
+        scenario: config.Scenario,
+        out: RunDirectory | None,
+        noise: bool = True,
+        channel: str | None = None,
+        operator: bool = True,
+        operator_port: int | None = None,
+    ) -> None:
+        from deploy.operator import start_channels
+
+        self.scenario = scenario
+        self.out = out
+        self.channel = channel or unique_channel()
+        self.clock = 0.0
+        self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
+        self.firmware_bus = TappedBus(open_bus("virtual", self.channel), self._record_rx)
+        self.controller_bus = TappedBus(open_bus("virtual", self.channel), self._record_tx)
+        self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
+        self.controller = ControllerNode(scenario, self.controller_bus)
+        self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
+        self.rows: list[tuple[float, ...]] = []
+        self.timing = LoopTiming()
+        self.steps = 0
+        self.wall_time = 0.0
+        self.mode = "lockstep"
+        self.error: str | None = None
+        self.channels = (
+            start_channels(self.controller, scenario.operator, operator_port) if operator else []
+        )
+        self._closed = False
+
+    @property
+    def operator_url(self) -> str | None:
+        for channel in self.channels:
+            if hasattr(channel, "url"):
+                return str(channel.url)
+        return None
+
+    def _record_tx(self, message: can.Message) -> None:
+        if self.bus_log is not None:
+            self.bus_log.record(message, self.clock, rx=False)
+
+    def _record_rx(self, message: can.Message) -> None:
+        if self.bus_log is not None:
+            self.bus_log.record(message, self.clock, rx=True)
+
+    @property
+    def finished(self) -> bool:
+        return (
+            self.controller.state is NodeState.STOPPED
+            or self.controller.tau >= self.scenario.duration - 1e-9
+        )
+
+    def _row(self, row: tuple[float, ...]) -> None:
+        full = (*row, self.clock, *self.firmware.plant.pose)
+        self.rows.append(full)
+        if self.trace is not None:
+            self.trace.write(full)
+
+    def step(self) -> None:
+        """One lockstep period: firmware to t, then the controller at t."""
+        t = self.steps * self.scenario.period
+        self.clock = t
+        self.firmware.step(t)
+        row = self.controller.step(t)
+        if row is not None:
+            self._row(row)
+        self.steps += 1
+
+    def run(
+        self, realtime: bool = False, progress: Callable[[float], None] | None = None
+    ) -> dict[str, Any]:
+        """Run to the end of the scenario (or a stop); returns the summary."""
+        started = time.perf_counter()
+        self.mode = "realtime" if realtime else "lockstep"
+        try:
+            with termination_as_interrupt():
+                if realtime:
+                    self._run_realtime(progress)
+                else:
+                    while not self.finished:
+                        self.step()
+                        if progress is not None and self.steps % 50 == 0:
+                            progress(self.controller.tau)
+        except KeyboardInterrupt as exc:
+            name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+            self.controller.safe_stop(f"interrupted by {name}", self.clock)
+            self.wall_time = time.perf_counter() - started
+            self.close()
+            raise
+        except BaseException as exc:
+            self.controller.safe_stop(f"error: {exc}", self.clock)
+            self.error = str(exc)
+            self.wall_time = time.perf_counter() - started
+            self.close()
+            raise
+        self.wall_time = time.perf_counter() - started
+        return self.close()
+
+    def _run_realtime(self, progress: Callable[[float], None] | None) -> None:
+        stop = threading.Event()
+        start = time.monotonic()
+
+        def firmware_step(t: float) -> bool:
+            self.firmware.step(t)
+            return not stop.is_set()
+
+        def controller_step(t: float) -> bool:
+            self.clock = t
+            row = self.controller.step(t)
+            if row is not None:
+                self._row(row)
+            self.steps += 1
+            if progress is not None and self.steps % 50 == 0:
+                progress(self.controller.tau)
+            return not self.finished
+
+        tick = max(self.scenario.drive.physics_step, 0.001)
+        worker = threading.Thread(
+            target=paced_loop, args=(tick, start, firmware_step), name="firmware", daemon=True
+        )
+        worker.start()
+        try:
+            paced_loop(self.scenario.period, start, controller_step, self.timing)
+        finally:
+            stop.set()
+            worker.join(timeout=1.0)
+
+    def summary(self) -> dict[str, Any]:
+        scenario = self.scenario
+        summary: dict[str, Any] = {"controller": "unified", "mode": self.mode}
+        if self.rows:
+            trace = np.array(self.rows)
+            summary.update(
+                summarize(
+                    scenario, trace, self.controller.supervisor.events, None, HIL_COLUMNS, "_true"
+                )
+            )
+        else:
+            summary.update({"duration": 0.0, "switches": []})
+        counters = self.controller.counters
+        simulated = self.controller.tau
+        bits = self.bus_log.bits if self.bus_log else 0
+        elapsed = self.clock if self.clock > 0 else float("nan")
+        summary.update(
+            {
+                "frames_tx": counters.frames_tx + self.firmware.frames_tx,
+                "frames_rx": counters.frames_rx + self.firmware.frames_rx,
+                "bus_load": bits / (elapsed * scenario.bus.bitrate)
+                if bits and elapsed > 0
+                else 0.0,
+                "clipped_commands": counters.clipped_commands,
+                "send_retries": counters.send_retries,
+                "bad_frames": dict(counters.bad_frames + self.firmware.bad_frames),
+                "wall_time": self.wall_time,
+                "realtime_factor": simulated / self.wall_time if self.wall_time > 0 else math.inf,
+                "stop_reason": self.controller.stop_reason,
+                "stop_time": self.controller.stop_time,
+                "error": self.error,
+                "pids": {"controller": os.getpid(), "firmware": os.getpid()},
+                **self.timing.figures(),
+            }
+        )
+        return summary
+
+    def close(self) -> dict[str, Any]:
+        """Flush and close every output; write summary.json. Safe to call twice."""
+        if self._closed:
+            return self.summary()
+        self._closed = True
+        from deploy.operator import close_channels
+
+        close_channels(self.channels)
+        if self.trace is not None:
+            self.trace.close()
+        if self.bus_log is not None:
+            self.bus_log.close()
+        for bus in (self.controller_bus, self.firmware_bus):
+            bus.shutdown()
+        summary = self.summary()
+        if self.out is not None:
+            if self.rows:
+                from deploy.figures import save_paper_figure
+                from deploy.outputs import FIGURE
+
+                save_paper_figure(
+                    HIL_COLUMNS, np.array(self.rows), self.out.file(FIGURE), "HIL run"
+                )
+            self.out.write_summary(summary)
+        return summary

@@ -1,0 +1,123 @@
+"""One ODrive-like axis: state machine, velocity loop, ramp, limits, encoder, watchdog.
+
+Motor units throughout: [rev], [rev/s]. The velocity loop is a first-order lag with time
+constant ``tau`` behind the (ramped, limited) setpoint. In IDLE the motor is unpowered and the
+wheel coasts to rest with the same lag.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from mecanum import config
+from mecanum.protocol import AxisError, AxisState, Command, ControlMode, Frame, InputMode
+
+
+@dataclass
+class AxisParams:
+    """The drive's configuration [s, rev/s, rev/s^2, counts/rev]."""
+
+    time_constant: float
+    vel_limit: float
+    vel_ramp_rate: float
+    counts_per_rev: int
+    watchdog_timeout: float
+
+    @classmethod
+    def of(cls, drive: config.Drive) -> AxisParams:
+        return cls(
+            drive.velocity_time_constant,
+            drive.vel_limit,
+            drive.vel_ramp_rate,
+            drive.counts_per_rev,
+            drive.watchdog_timeout,
+        )
+
+
+class Axis:
+    """One axis: frames in through :meth:`handle`, time through :meth:`advance`."""
+
+    def __init__(self, node: int, params: AxisParams) -> None:
+        self.node = node
+        self.params = params
+        self.state = AxisState.IDLE
+        self.control_mode = ControlMode.POSITION_CONTROL  # the firmware default
+        self.input_mode = InputMode.PASSTHROUGH
+        self.input_vel = 0.0
+        self.setpoint = 0.0
+        self.velocity = 0.0
+        self.position = 0.0
+        self.errors = AxisError.NONE
+        self.disarm_reason = AxisError.NONE
+        self.current_limit = 10.0
+        self.last_frame = 0.0
+        self.watchdog_enabled = True
+        self._lag_dt = -1.0
+        self._lag = 0.0
+        self.disturbance = 0.0
+        """Actuation noise added to the velocity the loop achieves [rev/s] (only while powered)."""
+
+    def handle(self, frame: Frame, t: float) -> None:
+        """Apply a host frame addressed to this node; every such frame feeds the watchdog."""
+        self.last_frame = t
+        command, signals = frame.command, frame.signals
+        if command is Command.SET_AXIS_STATE:
+            requested = int(signals["Axis_Requested_State"])
+            if requested == AxisState.CLOSED_LOOP_CONTROL:
+                if not self.errors:
+                    self.state = AxisState.CLOSED_LOOP_CONTROL
+                    self.setpoint = self.velocity
+                    self.input_vel = 0.0
+            elif requested == AxisState.IDLE:
+                self.state = AxisState.IDLE
+        elif command is Command.SET_CONTROLLER_MODE:
+            self.control_mode = ControlMode(int(signals["Control_Mode"]))
+            self.input_mode = InputMode(int(signals["Input_Mode"]))
+        elif command is Command.SET_INPUT_VEL:
+            self.input_vel = float(signals["Input_Vel"])
+        elif command is Command.SET_LIMITS:
+            self.params.vel_limit = abs(float(signals["Velocity_Limit"]))
+            self.current_limit = float(signals["Current_Limit"])
+        elif command is Command.CLEAR_ERRORS:
+            self.errors = AxisError.NONE
+        elif command is Command.ESTOP:
+            self._disarm(AxisError.ESTOP_REQUESTED)
+
+    def _disarm(self, error: AxisError) -> None:
+        self.errors |= error
+        self.disarm_reason = error
+        self.state = AxisState.IDLE
+
+    def advance(self, t: float, dt: float) -> None:
+        """Integrate from t - dt to t."""
+        params = self.params
+        closed_loop = self.state is AxisState.CLOSED_LOOP_CONTROL
+        if closed_loop and self.watchdog_enabled and t - self.last_frame > params.watchdog_timeout:
+            self._disarm(AxisError.WATCHDOG_TIMER_EXPIRED)
+            closed_loop = False
+        if closed_loop and self.control_mode is ControlMode.VELOCITY_CONTROL:
+            target = max(-params.vel_limit, min(params.vel_limit, self.input_vel))
+            if self.input_mode is InputMode.VEL_RAMP:
+                step = params.vel_ramp_rate * dt
+                self.setpoint += max(-step, min(step, target - self.setpoint))
+            else:
+                self.setpoint = target
+        elif not closed_loop:
+            self.setpoint = 0.0  # unpowered: the wheel coasts to rest
+        achieved = self.setpoint + self.disturbance if closed_loop else 0.0
+        previous = self.velocity
+        self.velocity += (achieved - self.velocity) * self._lag_gain(dt)
+        self.position += 0.5 * (previous + self.velocity) * dt
+
+    def _lag_gain(self, dt: float) -> float:
+        """1 - exp(-dt / tau), cached for the usual constant step."""
+        if dt != self._lag_dt:
+            self._lag_dt = dt
+            self._lag = 1.0 - math.exp(-dt / self.params.time_constant)
+        return self._lag
+
+    def encoder_estimate(self) -> tuple[float, float]:
+        """(Pos_Estimate [rev], quantized to the encoder's counts; Vel_Estimate [rev/s])."""
+        cpr = self.params.counts_per_rev
+        return math.floor(self.position * cpr) / cpr, self.velocity

@@ -1,0 +1,168 @@
+"""Four simulated axes behind one bus: the motor-driver process.
+
+Time comes from the caller (lockstep or wall clock); the axes and the plant advance in integer
+ticks of ``drive.physics_step``, so a run is deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Sequence
+
+import can
+
+from firmware_sim.axis import Axis, AxisParams
+from firmware_sim.plant import Plant
+from mecanum import config
+from mecanum.errors import ProtocolError
+from mecanum.kinematics import WHEELS, Wheel, inverse
+from mecanum.noise import OrnsteinUhlenbeck
+from mecanum.protocol import Codec, Command, WheelScaling
+
+log = logging.getLogger(__name__)
+
+
+class FirmwareNode:
+    """ODrive-like drives for the four wheels, and the plant they move."""
+
+    def __init__(
+        self,
+        scenario: config.Scenario,
+        bus: can.BusABC,
+        codec: Codec | None = None,
+        noise: bool = True,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec or Codec()
+        robot, drive = scenario.robot, scenario.drive
+        self.scaling = WheelScaling.of(robot)
+        self.wheel_of: dict[int, Wheel] = {robot.node_id(w): w for w in WHEELS}
+        self.axes = {node: Axis(node, AxisParams.of(drive)) for node in self.wheel_of}
+        start = scenario.initial_state
+        self.plant = Plant(robot.geometry, (start.x, start.y, start.theta))
+        self.geometry = robot.geometry
+        spec = scenario.noise
+        self.noise = None
+        if noise and spec is not None and spec.q > 0:
+            self.noise = OrnsteinUhlenbeck(spec.q, spec.k, drive.physics_step, spec.seed)
+        self.dt = drive.physics_step
+        self.encoder_every = max(1, round(drive.encoder_period / self.dt))
+        self.heartbeat_every = max(1, round(drive.heartbeat_period / self.dt))
+        self.ticks = 0
+        self.bad_frames: Counter[str] = Counter()
+        self.frames_rx = 0
+        self.frames_tx = 0
+        self.send_errors = 0
+        self.silent_nodes: set[int] = set()
+        """Drives without power: they neither send nor handle frames (fault injection)."""
+        self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
+
+    def silence(self, node: int | None = None) -> None:
+        """Cut one drive (or all of them, ``node=None``) off the bus."""
+        self.silent_nodes |= set(self.axes) if node is None else {node}
+
+    @property
+    def silent(self) -> bool:
+        return self.silent_nodes == set(self.axes)
+
+    @property
+    def t(self) -> float:
+        return self.ticks * self.dt
+
+    def wheel_speeds(self) -> tuple[float, float, float, float]:
+        """Actual wheel speeds (FL, FR, RR, RL) [rad/s]."""
+        to_wheel = self.scaling.to_wheel
+        return tuple(to_wheel(w, a.velocity) for w, a in self._wheel_axes)  # type: ignore[return-value]
+
+    def poll(self) -> None:
+        """Handle every frame waiting on the bus (bad ones are counted and ignored)."""
+        while True:
+            message = self.bus.recv(timeout=0.0)
+            if message is None:
+                return
+            self.frames_rx += 1
+            try:
+                frame = self.codec.decode(message)
+            except ProtocolError as exc:
+                self.bad_frames[exc.kind] += 1
+                continue
+            axis = self.axes.get(frame.node)
+            if axis is None or frame.node in self.silent_nodes:
+                continue  # another device on the bus, or a drive without power
+            if frame.remote:
+                if frame.command is Command.GET_ENCODER_ESTIMATES:
+                    self._send_encoder(axis)
+                elif frame.command is Command.HEARTBEAT:
+                    self._send_heartbeat(axis)
+                axis.last_frame = self.t
+                continue
+            if frame.command in (
+                Command.HEARTBEAT,
+                Command.GET_ENCODER_ESTIMATES,
+                Command.GET_ERROR,
+            ):
+                self.bad_frames["unexpected_direction"] += 1
+                continue
+            axis.handle(frame, self.t)
+
+    def step(self, t: float) -> None:
+        """Handle pending frames, then advance to time t [s], emitting the cyclic frames."""
+        self.poll()
+        target = round(t / self.dt)
+        while self.ticks < target:
+            self.ticks += 1
+            now = self.t
+            if self.noise is not None:
+                self._disturb(self.noise.step().tolist())
+            for axis in self.axes.values():
+                axis.advance(now, self.dt)
+            self.plant.advance(self.wheel_speeds(), self.dt)
+            self._cyclic()
+        if self.ticks == 0 and target == 0:
+            self._cyclic()
+
+    def _disturb(self, twist: Sequence[float]) -> None:
+        """The paper's actuation noise as a body twist [m/s, m/s, rad/s] the wheels really make.
+
+        Mapped onto the four wheels by the inverse kinematics, so the encoders see it and the
+        controller can correct it (a slip the encoders cannot see would be a different fault).
+        """
+        for wheel, speed in zip(WHEELS, inverse(self.geometry, *twist), strict=True):
+            self._wheel_axes[wheel][1].disturbance = self.scaling.to_motor(wheel, speed)
+
+    def _cyclic(self) -> None:
+        heartbeat = self.ticks % self.heartbeat_every == 0
+        encoder = self.ticks % self.encoder_every == 0
+        if not (heartbeat or encoder):
+            return
+        for node, axis in self.axes.items():
+            if node in self.silent_nodes:
+                continue
+            if heartbeat:
+                self._send_heartbeat(axis)
+            if encoder:
+                self._send_encoder(axis)
+
+    def _send(self, message: can.Message) -> None:
+        message.timestamp = self.t
+        try:
+            self.bus.send(message)
+            self.frames_tx += 1
+        except can.CanError as exc:
+            self.send_errors += 1
+            log.warning("firmware send failed: %s", exc)
+
+    def _send_heartbeat(self, axis: Axis) -> None:
+        signals = {
+            "Axis_Error": int(axis.errors),
+            "Axis_State": int(axis.state),
+            "Procedure_Result": 0,
+            "Trajectory_Done_Flag": 0,
+        }
+        self._send(self.codec.encode(Command.HEARTBEAT, axis.node, signals))
+
+    def _send_encoder(self, axis: Axis) -> None:
+        position, velocity = axis.encoder_estimate()
+        signals = {"Pos_Estimate": position, "Vel_Estimate": velocity}
+        self._send(self.codec.encode(Command.GET_ENCODER_ESTIMATES, axis.node, signals))
