@@ -59,8 +59,25 @@ def _check_gains(model: ModelForm, gains: OutputGains) -> None:
                 )
 
 
+def _component(
+    offset: int, degree: int, gains: ComponentGains, ref: str, wrapped: bool, desired: bool
+) -> str:
+    """Source of one v_j entry of eq. (control2); ``ref`` names its (y_d, ..., y_d^(r)) tuple."""
+    terms = [f"{ref}[{degree}]"] if desired else []
+    for i in range(degree):
+        error = f"{ref}[{i}] - ys[{offset + i}]" if desired else f"-ys[{offset + i}]"
+        if i == 0 and wrapped:
+            error = f"wrap({error})"  # y2 on S^1 (notes, point 3)
+        terms.append(f"{gains[i]!r} * ({error})")
+    return " + ".join(terms) or "0.0"
+
+
 class UnifiedLaw:
-    """The controller of Theorem 1, evaluated on plain floats."""
+    """The controller of Theorem 1, evaluated on plain floats.
+
+    The virtual inputs of eq. (v) are generated once per sigma as straight-line code with the
+    gains as constants: the law then costs little more than the model's own functions.
+    """
 
     def __init__(self, model: ModelForm, gains: OutputGains) -> None:
         _check_gains(model, gains)
@@ -68,11 +85,34 @@ class UnifiedLaw:
         self.gains = gains
         offsets = np.cumsum([0, *model.rho1, *model.rho2, *model.rho3]).tolist()
         p1, p2 = len(model.rho1), len(model.rho2)
-        self._y1 = [(offsets[k], model.rho1[k], gains.y1[k]) for k in range(p1)]
-        self._y2 = [
-            (offsets[p1 + k], model.rho2[k], gains.y2[k], model.wrapped_y2[k]) for k in range(p2)
+        main = [
+            _component(offsets[k], model.rho1[k], gains.y1[k], f"y1_ref[{k}]", False, True)
+            for k in range(p1)
         ]
-        self._y3 = [(offsets[p1 + p2 + k], model.rho3[k], gains.y3[k]) for k in range(p2)]
+        auxiliary = [
+            _component(
+                offsets[p1 + k],
+                model.rho2[k],
+                gains.y2[k],
+                f"y2_ref[{k}]",
+                model.wrapped_y2[k],
+                True,
+            )
+            for k in range(p2)
+        ]
+        transversal = [
+            _component(offsets[p1 + p2 + k], model.rho3[k], gains.y3[k], "", False, False)
+            for k in range(p2)
+        ]
+        self.source = {
+            1: f"def v_sigma(ys, y1_ref, y2_ref):\n    return [{', '.join(main + auxiliary)}]\n",
+            0: f"def v_sigma(ys, y1_ref, y2_ref):\n    return [{', '.join(main + transversal)}]\n",
+        }
+        self._virtual = {}
+        for sigma, source in self.source.items():
+            namespace: dict[str, object] = {"wrap": wrap_angle}
+            exec(compile(source, f"<unified law, sigma={sigma}>", "exec"), namespace)  # noqa: S102
+            self._virtual[sigma] = namespace["v_sigma"]
 
     def virtual_input(
         self,
@@ -82,29 +122,8 @@ class UnifiedLaw:
         y2_ref: Sequence[Sequence[float]],
     ) -> list[float]:
         """v_sigma of eq. (v). ``y1_ref[k]`` = (y_d, y_d', ..., y_d^(r)) of y1's component k."""
-        ys = self.model.output_derivatives(x)
-        v = []
-        for (offset, degree, gains), ref in zip(self._y1, y1_ref, strict=True):
-            value = ref[degree]
-            for i in range(degree):
-                value += gains[i] * (ref[i] - ys[offset + i])
-            v.append(value)
-        if sigma == 1:
-            for (offset, degree, gains, wrapped), ref in zip(self._y2, y2_ref, strict=True):
-                value = ref[degree]
-                for i in range(degree):
-                    error = ref[i] - ys[offset + i]
-                    if i == 0 and wrapped:
-                        error = wrap_angle(error)  # y2 on S^1 (notes, point 3)
-                    value += gains[i] * error
-                v.append(value)
-        else:
-            for offset, degree, gains in self._y3:
-                value = 0.0
-                for i in range(degree):
-                    value -= gains[i] * ys[offset + i]
-                v.append(value)
-        return v
+        function = self._virtual[check_sigma(sigma)]
+        return function(self.model.output_derivatives(x), y1_ref, y2_ref)  # type: ignore[operator, no-any-return]
 
     def control(
         self,
@@ -114,5 +133,8 @@ class UnifiedLaw:
         y2_ref: Sequence[Sequence[float]],
     ) -> list[float]:
         """u = A_sigma(x)^-1 (-b_sigma(x) + v_sigma) (eq. control). sigma must be 0 or 1."""
-        sigma = check_sigma(sigma)
-        return self.model.invert(x, sigma, self.virtual_input(x, sigma, y1_ref, y2_ref))
+        function = self._virtual.get(sigma) if type(sigma) is int else None
+        if function is None:
+            function = self._virtual[check_sigma(sigma)]
+        v = function(self.model.output_derivatives(x), y1_ref, y2_ref)  # type: ignore[operator]
+        return self.model.invert(x, sigma, v)

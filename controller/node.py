@@ -23,7 +23,7 @@ import can
 from controller.form import ModelForm, check_sigma
 from controller.odometry import Odometry
 from controller.setup import build_law, build_supervisor
-from controller.supervisor import MODE_NAMES
+from controller.supervisor import MODE_NAMES, ModeController
 from controller.trajectories import Reference, SigmaSchedule
 from mecanum import config
 from mecanum.errors import ProtocolError, SafetyError, SingularityError, StartupError
@@ -103,6 +103,7 @@ class ControllerNode:
         self.period = scenario.period
         self.law = build_law(scenario, model)
         self.supervisor = build_supervisor(scenario)
+        self.mode = ModeController(self.law, self.supervisor)
         self.reference = Reference(scenario.trajectory)
         self.schedule = SigmaSchedule(scenario.sigma)
         self.drives = {robot.node_id(w): DriveView(robot.node_id(w)) for w in WHEELS}
@@ -201,13 +202,9 @@ class ControllerNode:
         px, py, theta = self.odometry.update(angles)
         x = [px, py, theta, self.v1, self.v2]
 
-        def probe() -> list[float]:
-            return self.law.control(x, 0, (sample.x, sample.y), (sample.theta,))
-
         with self._lock:
-            decision = self.supervisor.step(tau, x, requested, sample, probe)
+            decision, (u1, u2, u3) = self.mode.step(tau, x, requested, sample)
         theta_ref = decision.orientation(sample)
-        u1, u2, u3 = self.law.control(x, decision.sigma, (sample.x, sample.y), (theta_ref,))
         wheels = inverse(self.geometry, self.v1, self.v2, u3)
         peak = max(abs(w) for w in wheels)
         limit = self.scenario.robot.max_wheel_speed

@@ -66,7 +66,7 @@ class SwitchEvent:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Decision:
     """The supervisor's output for one period."""
 
@@ -86,7 +86,14 @@ class Decision:
         return self.hold_theta, 0.0
 
 
+Reason = tuple[Any, ...]
+"""A message template and its values, formatted only when someone reads it."""
+
 EnergySavingProbe = Callable[[], Sequence[float]]
+
+_DEXTEROUS = Decision(1, Target.REFERENCE)
+_ENERGY_SAVING = Decision(0, Target.REFERENCE)
+_TOWARD_TRAVEL = Decision(1, Target.TRAVEL)
 """Evaluates the law with sigma = 0 at the current state: u = (u1, u2, u3)."""
 
 
@@ -103,7 +110,7 @@ class ModeSupervisor:
         self.requested = 1
         self.t_request = 0.0
         self.hold_theta = 0.0
-        self.waiting_for = ""
+        self._waiting: Reason = ("",)
         self.events: list[SwitchEvent] = []
 
     @property
@@ -124,8 +131,8 @@ class ModeSupervisor:
             if self.phase is Phase.ENERGY_SAVING:
                 event = self._record(t, t, 0, 1, "requested")
             self.phase = Phase.DEXTEROUS
-            self.waiting_for = ""
-            return Decision(1, Target.REFERENCE, event=event)
+            self._waiting = ("",)
+            return _DEXTEROUS if event is None else Decision(1, Target.REFERENCE, event=event)
         if self.phase in (None, Phase.DEXTEROUS):
             self.phase = Phase.ALIGNING
             self.hold_theta = x[2]
@@ -133,26 +140,32 @@ class ModeSupervisor:
             blocker = self._blocker(x, sample, probe)
             if blocker is None:
                 self.phase = Phase.ENERGY_SAVING
-                self.waiting_for = ""
+                self._waiting = ("",)
                 if first:
-                    return Decision(0, Target.REFERENCE)
+                    return _ENERGY_SAVING
                 delayed = t > self.t_request
                 reason = "aligned with the direction of travel" if delayed else "requested"
                 return Decision(
                     0, Target.REFERENCE, event=self._record(self.t_request, t, 1, 0, reason)
                 )
-            self.waiting_for = blocker
+            self._waiting = blocker
             return self._aligning(sample)
         fault = self._fallback_reason(x, probe)
         if fault is None:
-            return Decision(0, Target.REFERENCE)
+            return _ENERGY_SAVING
         self.phase = Phase.ALIGNING
         self.hold_theta = x[2]
         self.t_request = t
-        self.waiting_for = fault
+        self._waiting = (fault,)
         event = self._record(t, t, 0, 1, f"fallback: {fault}")
         decision = self._aligning(sample)
         return Decision(1, decision.target, decision.hold_theta, event)
+
+    @property
+    def waiting_for(self) -> str:
+        """What a pending switch to energy-saving waits for."""
+        template, *values = self._waiting
+        return template.format(*values)
 
     def status(self) -> dict[str, Any]:
         """Requested and active mode, and the pending transition if any."""
@@ -171,7 +184,7 @@ class ModeSupervisor:
 
     def _aligning(self, sample: Sample) -> Decision:
         if sample.speed >= self.limits.min_sagittal_speed:
-            return Decision(1, Target.TRAVEL)
+            return _TOWARD_TRAVEL
         return Decision(1, Target.HOLD, hold_theta=self.hold_theta)
 
     def _record(self, t_req: float, t_act: float, old: int, new: int, reason: str) -> SwitchEvent:
@@ -179,23 +192,26 @@ class ModeSupervisor:
         self.events.append(event)
         return event
 
-    def _blocker(self, x: Sequence[float], sample: Sample, probe: EnergySavingProbe) -> str | None:
+    def _blocker(
+        self, x: Sequence[float], sample: Sample, probe: EnergySavingProbe
+    ) -> Reason | None:
         """Why energy-saving mode cannot be activated now, or None when it can."""
         limits = self.limits
         v1, v2 = x[3], x[4]
-        if sample.speed < limits.min_sagittal_speed:
-            return f"desired speed {sample.speed:.3f} m/s >= {limits.min_sagittal_speed} m/s"
+        speed = sample.speed
+        if speed < limits.min_sagittal_speed:
+            return ("desired speed {:.3f} m/s >= {} m/s", speed, limits.min_sagittal_speed)
         if abs(v1) < limits.min_sagittal_speed:
-            return f"|v1| = {abs(v1):.3f} m/s >= {limits.min_sagittal_speed} m/s"
+            return ("|v1| = {:.3f} m/s >= {} m/s", abs(v1), limits.min_sagittal_speed)
         try:
             u3 = probe()[2]
         except SingularityError:
-            return "a regular decoupling matrix"
+            return ("a regular decoupling matrix",)
         if abs(u3) > limits.max_yaw_rate:
-            return f"yaw rate {abs(u3):.2f} rad/s <= {limits.max_yaw_rate} rad/s"
+            return ("yaw rate {:.2f} rad/s <= {} rad/s", abs(u3), limits.max_yaw_rate)
         peak = max(abs(w) for w in inverse(self.geometry, v1, v2, u3))
         if peak > self.max_wheel_speed:
-            return f"wheel speed {peak:.1f} rad/s <= {self.max_wheel_speed} rad/s"
+            return ("wheel speed {:.1f} rad/s <= {} rad/s", peak, self.max_wheel_speed)
         return None
 
     def _fallback_reason(self, x: Sequence[float], probe: EnergySavingProbe) -> str | None:
@@ -210,3 +226,36 @@ class ModeSupervisor:
         if abs(u3) > 2.0 * limits.max_yaw_rate:
             return f"yaw rate {abs(u3):.2f} rad/s above {2.0 * limits.max_yaw_rate} rad/s"
         return None
+
+
+class ModeController:
+    """The supervisor and the law for one period: decide sigma, then the command u.
+
+    The supervisor's look at the energy-saving command is reused when energy-saving is what it
+    decides (sigma = 0 does not use the orientation reference), so the law runs once a period.
+    """
+
+    def __init__(self, law: Any, supervisor: ModeSupervisor) -> None:
+        self.law = law
+        self.supervisor = supervisor
+        self._x: Sequence[float] = ()
+        self._sample: Sample | None = None
+        self._probed: list[float] | None = None
+
+    def step(
+        self, t: float, x: Sequence[float], requested: int, sample: Sample
+    ) -> tuple[Decision, list[float]]:
+        self._x, self._sample, self._probed = x, sample, None
+        decision = self.supervisor.step(t, x, requested, sample, self._probe)
+        if decision.sigma == 0 and self._probed is not None:
+            return decision, self._probed
+        return decision, self.law.control(
+            x, decision.sigma, (sample.x, sample.y), (decision.orientation(sample),)
+        )
+
+    def _probe(self) -> list[float]:
+        if self._probed is None:
+            sample = self._sample
+            assert sample is not None  # set by step() before the supervisor may probe
+            self._probed = self.law.control(self._x, 0, (sample.x, sample.y), (sample.theta,))
+        return self._probed

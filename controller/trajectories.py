@@ -16,7 +16,7 @@ from scipy.interpolate import CubicSpline
 from mecanum import config
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Sample:
     """References at one instant: p_d, p_d', p_d'' [m, m/s, m/s^2]; theta_d, theta_d'."""
 

@@ -42,11 +42,15 @@ class TappedBus(can.BusABC):  # type: ignore[misc]
         self.inner.send(msg, timeout)
         self.on_send(msg)
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # Straight to the inner bus: one layer of python-can's recv machinery, not two.
         message = self.inner.recv(timeout)
         if message is not None and self.on_recv is not None:
             self.on_recv(message)
-        return message, True
+        return message
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), True
 
     def shutdown(self) -> None:
         super().shutdown()

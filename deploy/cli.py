@@ -15,6 +15,7 @@ from mecanum import config
 from mecanum.errors import MecanumHilError
 
 EXIT_ERROR = 2
+DEFAULT_BENCH_CONFIG = Path(__file__).resolve().parent.parent / "config" / "circle.yaml"
 EXIT_INTERRUPTED = 130
 
 
@@ -117,9 +118,43 @@ def _firmware(args: argparse.Namespace) -> int:
     return 0
 
 
+def _operator(args: argparse.Namespace) -> int:
+    from deploy.operator import send_command
+
+    lines = {
+        "mode": lambda: "MODE " + args.mode.upper().replace("-", "_"),
+        "status": lambda: "STATUS",
+        "stop": lambda: "STOP",
+        "resume": lambda: "RESUME",
+    }
+    reply = send_command(args.connect, lines[args.action](), token=args.token)
+    print(reply)
+    return 0 if reply.startswith("OK") else 1
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from deploy.bench import format_table, run_bench
+
+    scenario = config.load(args.config)
+    results = run_bench(scenario, args.quick, lambda text: print(f"bench: {text}", file=sys.stderr))
+    print(format_table(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
     scenario = config.load(args.config)
-    print(json.dumps(scenario.model_dump(mode="json"), indent=2))
+    resolved = scenario.model_dump(mode="json")
+    if args.get is None:
+        print(json.dumps(resolved, indent=2))
+        return 0
+    value: object = resolved
+    for key in args.get.split("."):
+        if not isinstance(value, dict) or key not in value:
+            raise config.ConfigError(f"--get {args.get}: no such key")
+        value = value[key]
+    print(value if not isinstance(value, (dict, list)) else json.dumps(value))
     return 0
 
 
@@ -194,8 +229,31 @@ def build_parser() -> argparse.ArgumentParser:
     firmware.add_argument("--duration", type=float, help="stop after this many seconds")
     firmware.set_defaults(handler=_firmware)
 
+    operator = commands.add_parser("operator", help="send a command to a running controller")
+    operator.add_argument(
+        "--connect", default="tcp://127.0.0.1:7700", help="tcp://HOST:PORT or a pyserial URL"
+    )
+    operator.add_argument("--token", help="shared token (AUTH) for a channel off loopback")
+    actions = operator.add_subparsers(dest="action", required=True, metavar="ACTION")
+    mode_action = actions.add_parser("mode", help="request a mode")
+    mode_action.add_argument("mode", choices=("dexterous", "energy-saving"))
+    for name, text in (
+        ("status", "print the controller's state"),
+        ("stop", "hold the wheels at zero"),
+        ("resume", "resume the trajectory"),
+    ):
+        actions.add_parser(name, help=text)
+    operator.set_defaults(handler=_operator)
+
+    bench = commands.add_parser("bench", help="measure the stack's speed figures")
+    bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")
+    bench.add_argument("--json", help="also write the figures to this file")
+    bench.add_argument("--quick", action="store_true", help="a reduced run (under 20 s)")
+    bench.set_defaults(handler=_bench)
+
     check = commands.add_parser("check", help="validate a scenario and print it resolved")
     check.add_argument("config")
+    check.add_argument("--get", metavar="KEY.PATH", help="print one resolved value (for scripts)")
     check.set_defaults(handler=_check)
 
     schema = commands.add_parser("schema", help="print the JSON schema of scenario files")

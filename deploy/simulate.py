@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 from controller.form import ModelForm
 from controller.naive import NaiveSwitching
 from controller.setup import build_law, build_supervisor
-from controller.supervisor import Decision, SwitchEvent, Target
+from controller.supervisor import Decision, ModeController, SwitchEvent, Target
 from controller.trajectories import Reference, Sample, SigmaSchedule
 from deploy.metrics import TRACE_COLUMNS, summarize
 from mecanum import config
@@ -61,6 +61,7 @@ class UnifiedLoop:
         self.law = build_law(scenario, model)
         self.model = self.law.model
         self.supervisor = build_supervisor(scenario)
+        self.mode = ModeController(self.law, self.supervisor)
         self.reference = reference
 
     @property
@@ -73,10 +74,7 @@ class UnifiedLoop:
         )
 
     def decide(self, t: float, x: list[float], requested: int, sample: Sample) -> Decision:
-        def probe() -> list[float]:
-            return self.law.control(x, 0, (sample.x, sample.y), (sample.theta,))
-
-        return self.supervisor.step(t, x, requested, sample, probe)
+        return self.mode.step(t, x, requested, sample)[0]
 
     def prepare(self, t: float, x: list[float], decision: Decision, sample: Sample) -> list[float]:
         return x

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from mecanum import config
 from mecanum.protocol import AxisError, AxisState, Command, ControlMode, Frame, InputMode
 
+_CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
+
 
 @dataclass
 class AxisParams:
@@ -42,7 +44,7 @@ class Axis:
         self.node = node
         self.params = params
         self.state = AxisState.IDLE
-        self.control_mode = ControlMode.POSITION_CONTROL  # the firmware default
+        self.control_mode = ControlMode.POSITION_CONTROL  # the firmware's default
         self.input_mode = InputMode.PASSTHROUGH
         self.input_vel = 0.0
         self.setpoint = 0.0
@@ -53,29 +55,49 @@ class Axis:
         self.current_limit = 10.0
         self.last_frame = 0.0
         self.watchdog_enabled = True
+        self.disturbance = 0.0
+        """Actuation noise added to the velocity the loop achieves [rev/s] (only while armed)."""
         self._lag_dt = -1.0
         self._lag = 0.0
-        self.disturbance = 0.0
-        """Actuation noise added to the velocity the loop achieves [rev/s] (only while powered)."""
+        self._update_mode()
 
-    def handle(self, frame: Frame, t: float) -> None:
-        """Apply a host frame addressed to this node; every such frame feeds the watchdog."""
+    def _update_mode(self) -> None:
+        """Derived flags, recomputed when a frame changes them rather than every tick."""
+        self._armed = self.state is _CLOSED_LOOP
+        self._follows_velocity = self._armed and self.control_mode is ControlMode.VELOCITY_CONTROL
+        self._ramped = self.input_mode is InputMode.VEL_RAMP
+        limit = self.params.vel_limit
+        self._target = max(-limit, min(limit, self.input_vel))
+
+    def handle(self, frame: Frame, t: float) -> bool:
+        """Apply a host frame addressed to this node; every such frame feeds the watchdog.
+
+        Returns False for a value the drive does not accept (an unknown state or mode).
+        """
         self.last_frame = t
         command, signals = frame.command, frame.signals
-        if command is Command.SET_AXIS_STATE:
+        accepted = True
+        if command is Command.SET_INPUT_VEL:
+            self.input_vel = float(signals["Input_Vel"])
+        elif command is Command.SET_AXIS_STATE:
             requested = int(signals["Axis_Requested_State"])
-            if requested == AxisState.CLOSED_LOOP_CONTROL:
+            if requested == _CLOSED_LOOP:
                 if not self.errors:
-                    self.state = AxisState.CLOSED_LOOP_CONTROL
+                    self.state = _CLOSED_LOOP
                     self.setpoint = self.velocity
                     self.input_vel = 0.0
             elif requested == AxisState.IDLE:
                 self.state = AxisState.IDLE
+            else:
+                accepted = False
         elif command is Command.SET_CONTROLLER_MODE:
-            self.control_mode = ControlMode(int(signals["Control_Mode"]))
-            self.input_mode = InputMode(int(signals["Input_Mode"]))
-        elif command is Command.SET_INPUT_VEL:
-            self.input_vel = float(signals["Input_Vel"])
+            try:
+                control_mode = ControlMode(int(signals["Control_Mode"]))
+                input_mode = InputMode(int(signals["Input_Mode"]))
+            except ValueError:
+                accepted = False
+            else:
+                self.control_mode, self.input_mode = control_mode, input_mode
         elif command is Command.SET_LIMITS:
             self.params.vel_limit = abs(float(signals["Velocity_Limit"]))
             self.current_limit = float(signals["Current_Limit"])
@@ -83,39 +105,36 @@ class Axis:
             self.errors = AxisError.NONE
         elif command is Command.ESTOP:
             self._disarm(AxisError.ESTOP_REQUESTED)
+        self._update_mode()
+        return accepted
 
     def _disarm(self, error: AxisError) -> None:
         self.errors |= error
         self.disarm_reason = error
         self.state = AxisState.IDLE
+        self._update_mode()
 
     def advance(self, t: float, dt: float) -> None:
         """Integrate from t - dt to t."""
-        params = self.params
-        closed_loop = self.state is AxisState.CLOSED_LOOP_CONTROL
-        if closed_loop and self.watchdog_enabled and t - self.last_frame > params.watchdog_timeout:
+        watchdog = self.params.watchdog_timeout
+        if self._armed and self.watchdog_enabled and t - self.last_frame > watchdog:
             self._disarm(AxisError.WATCHDOG_TIMER_EXPIRED)
-            closed_loop = False
-        if closed_loop and self.control_mode is ControlMode.VELOCITY_CONTROL:
-            target = max(-params.vel_limit, min(params.vel_limit, self.input_vel))
-            if self.input_mode is InputMode.VEL_RAMP:
-                step = params.vel_ramp_rate * dt
-                self.setpoint += max(-step, min(step, target - self.setpoint))
+        if self._follows_velocity:
+            if self._ramped:
+                step = self.params.vel_ramp_rate * dt
+                change = self._target - self.setpoint
+                self.setpoint += step if change > step else -step if change < -step else change
             else:
-                self.setpoint = target
-        elif not closed_loop:
+                self.setpoint = self._target
+        elif not self._armed:
             self.setpoint = 0.0  # unpowered: the wheel coasts to rest
-        achieved = self.setpoint + self.disturbance if closed_loop else 0.0
-        previous = self.velocity
-        self.velocity += (achieved - self.velocity) * self._lag_gain(dt)
-        self.position += 0.5 * (previous + self.velocity) * dt
-
-    def _lag_gain(self, dt: float) -> float:
-        """1 - exp(-dt / tau), cached for the usual constant step."""
+        achieved = self.setpoint + self.disturbance if self._armed else 0.0
         if dt != self._lag_dt:
             self._lag_dt = dt
             self._lag = 1.0 - math.exp(-dt / self.params.time_constant)
-        return self._lag
+        previous = self.velocity
+        self.velocity = previous + (achieved - previous) * self._lag
+        self.position += 0.5 * (previous + self.velocity) * dt
 
     def encoder_estimate(self) -> tuple[float, float]:
         """(Pos_Estimate [rev], quantized to the encoder's counts; Vel_Estimate [rev/s])."""

@@ -7,6 +7,7 @@ ticks of ``drive.physics_step``, so a run is deterministic for a seed.
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from collections.abc import Sequence
 
@@ -57,6 +58,8 @@ class FirmwareNode:
         self.silent_nodes: set[int] = set()
         """Drives without power: they neither send nor handle frames (fault injection)."""
         self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
+        self._wheel_factors = [self.scaling.to_wheel(w, 1.0) for w in WHEELS]
+        self._cyclic_every = math.gcd(self.encoder_every, self.heartbeat_every)
 
     def silence(self, node: int | None = None) -> None:
         """Cut one drive (or all of them, ``node=None``) off the bus."""
@@ -104,21 +107,36 @@ class FirmwareNode:
             ):
                 self.bad_frames["unexpected_direction"] += 1
                 continue
-            axis.handle(frame, self.t)
+            if not axis.handle(frame, self.t):
+                self.bad_frames["invalid_value"] += 1
 
     def step(self, t: float) -> None:
         """Handle pending frames, then advance to time t [s], emitting the cyclic frames."""
         self.poll()
         target = round(t / self.dt)
+        dt, plant, noise = self.dt, self.plant, self.noise
+        axes = [axis for _, axis in self._wheel_axes]
+        factors = self._wheel_factors
+        cyclic_every = self._cyclic_every
         while self.ticks < target:
             self.ticks += 1
-            now = self.t
-            if self.noise is not None:
-                self._disturb(self.noise.step().tolist())
-            for axis in self.axes.values():
-                axis.advance(now, self.dt)
-            self.plant.advance(self.wheel_speeds(), self.dt)
-            self._cyclic()
+            now = self.ticks * dt
+            if noise is not None:
+                self._disturb(noise.step().tolist())
+            for axis in axes:
+                axis.advance(now, dt)
+            fl, fr, rr, rl = axes
+            plant.advance(
+                (
+                    fl.velocity * factors[0],
+                    fr.velocity * factors[1],
+                    rr.velocity * factors[2],
+                    rl.velocity * factors[3],
+                ),
+                dt,
+            )
+            if self.ticks % cyclic_every == 0:
+                self._cyclic()
         if self.ticks == 0 and target == 0:
             self._cyclic()
 

@@ -284,7 +284,7 @@ class Drive(Section):
         le=10,
     )
     physics_step: Real = _field(
-        0.001, "Integration step of the simulated axes and plant [s].", ge=1e-5, le=0.01
+        0.002, "Integration step of the simulated axes and plant [s].", ge=1e-5, le=0.01
     )
 
 

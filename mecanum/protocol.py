@@ -6,7 +6,9 @@ Inside the stack wheel speeds are [rad/s] of the wheel; on the wire motor turns 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
@@ -90,6 +92,103 @@ def split_id(can_id: int) -> tuple[int, int]:
     return can_id >> CMD_BITS, can_id & CMD_MASK
 
 
+class WireMessage(can.Message):  # type: ignore[misc]
+    """A can.Message whose copies are cheap (python-can's virtual bus copies every frame)."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: object) -> WireMessage:
+        return WireMessage(
+            timestamp=self.timestamp,
+            arbitration_id=self.arbitration_id,
+            is_extended_id=self.is_extended_id,
+            is_remote_frame=self.is_remote_frame,
+            is_error_frame=self.is_error_frame,
+            channel=self.channel,
+            dlc=self.dlc,
+            data=bytearray(self.data),
+            is_fd=self.is_fd,
+            is_rx=self.is_rx,
+        )
+
+
+_STRUCT_CODES = {
+    (8, False): "B",
+    (16, False): "H",
+    (32, False): "I",
+    (8, True): "b",
+    (16, True): "h",
+    (32, True): "i",
+}
+
+
+class _Layout:
+    """A message's byte-aligned little-endian layout, derived from its DBC entry.
+
+    Used in place of cantools' general bit packer for messages that allow it; produces the same
+    bytes (a test holds the two equal) with the same strictness: every signal present, integers
+    in their DBC range, floats finite and representable.
+    """
+
+    def __init__(self, spec: cantools.database.Message) -> None:
+        fields = sorted(spec.signals, key=lambda signal: signal.start)
+        codes, position = "<", 0
+        self.names: list[str] = []
+        self.bounds: list[tuple[float, float] | None] = []
+        for signal in fields:
+            aligned = signal.byte_order == "little_endian" and signal.start % 8 == 0
+            if not aligned or signal.scale != 1 or signal.offset != 0 or signal.start < position:
+                raise ValueError(f"{spec.name}.{signal.name} is not byte-aligned")
+            codes += "x" * ((signal.start - position) // 8)
+            if signal.is_float:
+                if signal.length != 32:
+                    raise ValueError(f"{spec.name}.{signal.name}: only float32 is laid out")
+                codes += "f"
+                self.bounds.append(None)
+            else:
+                code = _STRUCT_CODES.get((signal.length, signal.is_signed))
+                if code is None:
+                    raise ValueError(f"{spec.name}.{signal.name}: {signal.length} bits")
+                low = -(2 ** (signal.length - 1)) if signal.is_signed else 0
+                high = 2 ** (signal.length - 1) - 1 if signal.is_signed else 2**signal.length - 1
+                if signal.minimum is not None:
+                    low = max(low, signal.minimum)
+                if signal.maximum is not None:
+                    high = min(high, signal.maximum)
+                codes += code
+                self.bounds.append((low, high))
+            self.names.append(signal.name)
+            position = signal.start + signal.length
+        codes += "x" * ((spec.length * 8 - position) // 8)
+        self.struct = struct.Struct(codes)
+        if self.struct.size != spec.length:
+            raise ValueError(
+                f"{spec.name}: layout of {self.struct.size} bytes, DBC says {spec.length}"
+            )
+
+    def pack(self, values: Mapping[str, float]) -> bytes:
+        ordered = []
+        for name, bounds in zip(self.names, self.bounds, strict=True):
+            value = values[name]
+            if bounds is None:
+                if abs(value) > FLOAT32_MAX:
+                    raise ValueError(f"{name} = {value} exceeds float32")
+                ordered.append(float(value))
+            else:
+                if value != int(value) or not bounds[0] <= value <= bounds[1]:
+                    raise ValueError(f"{name} = {value} outside {bounds[0]}..{bounds[1]}")
+                ordered.append(int(value))
+        if len(values) != len(self.names):
+            raise ValueError(f"unknown signals {sorted(set(values) - set(self.names))}")
+        return self.struct.pack(*ordered)
+
+    def unpack(self, data: bytes) -> dict[str, float]:
+        return dict(zip(self.names, self.struct.unpack(data), strict=True))
+
+
+FLOAT32_MAX = 3.4028234663852886e38
+
+
 @dataclass(frozen=True)
 class Frame:
     """A decoded CAN Simple frame."""
@@ -113,6 +212,14 @@ class Codec:
         if missing:
             names = ", ".join(sorted(c.name for c in missing))
             raise ProtocolError(f"{dbc_path}: the DBC lacks {names}", "dbc")
+        self._layouts: dict[Command, _Layout] = {}
+        for command, spec in self._messages.items():
+            with contextlib.suppress(ValueError):  # else cantools packs it (Heartbeat's flag bit)
+                self._layouts[command] = _Layout(spec)
+
+    def uses_layout(self, command: Command) -> bool:
+        """Whether ``command`` is packed by its DBC-derived struct layout (else by cantools)."""
+        return command in self._layouts
 
     def message(self, command: Command) -> cantools.database.Message:
         return self._messages[command]
@@ -130,13 +237,14 @@ class Codec:
         for name, value in values.items():
             if not math.isfinite(value):
                 raise ProtocolError(f"{spec.name}.{name} = {value}: not finite", "non_finite")
+        layout = self._layouts.get(command)
         try:
-            data = spec.encode(values, strict=True)
-        except (EncodeError, KeyError) as exc:
+            data = layout.pack(values) if layout is not None else spec.encode(values, strict=True)
+        except (EncodeError, KeyError, ValueError, struct.error) as exc:
             raise ProtocolError(
                 f"{spec.name}: cannot encode {values}: {exc}", "out_of_range"
             ) from None
-        return can.Message(
+        return WireMessage(
             arbitration_id=make_id(node, command),
             data=data,
             is_extended_id=False,
@@ -145,7 +253,7 @@ class Codec:
 
     def request(self, command: Command, node: int, timestamp: float = 0.0) -> can.Message:
         """An RTR frame asking ``node`` for ``command`` (a Get message)."""
-        return can.Message(
+        return WireMessage(
             arbitration_id=make_id(node, command),
             is_remote_frame=True,
             is_extended_id=False,
@@ -178,7 +286,11 @@ class Codec:
                 f"frame 0x{can_id:03X} ({spec.name}): length {len(data)}, expected {spec.length}",
                 "wrong_length",
             )
-        signals: dict[str, float] = spec.decode(data, decode_choices=False, scaling=True)  # type: ignore[assignment]
+        layout = self._layouts.get(command)
+        if layout is not None:
+            signals = layout.unpack(data)
+        else:
+            signals = spec.decode(data, decode_choices=False, scaling=True)  # type: ignore[assignment]
         for name, value in signals.items():
             if not math.isfinite(value):  # type: ignore[arg-type]
                 raise ProtocolError(

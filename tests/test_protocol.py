@@ -171,3 +171,29 @@ def test_wheel_scaling_round_trip(rad_s, wheel, gear):
 def test_frame_bits_match_the_bus_budget():
     assert frame_bits(8) == 135
     assert frame_bits(0) == 55
+
+
+@given(st.sampled_from(list(Command)).flatmap(lambda c: st.tuples(st.just(c), SIGNAL_VALUES[c])))
+def test_struct_layouts_pack_exactly_what_cantools_packs(command_and_signals):
+    command, signals = command_and_signals
+    spec = CODEC.message(command)
+    ours = bytes(CODEC.encode(command, 0, signals).data)
+    assert ours == spec.encode(signals, strict=True)
+    assert dict(CODEC.decode(CODEC.encode(command, 0, signals)).signals) == spec.decode(
+        ours, decode_choices=False
+    )
+
+
+def test_layouts_cover_the_hot_messages():
+    for command in (Command.SET_INPUT_VEL, Command.GET_ENCODER_ESTIMATES, Command.SET_AXIS_STATE):
+        assert CODEC.uses_layout(command)
+    assert not CODEC.uses_layout(Command.HEARTBEAT)  # its 1-bit flag goes through cantools
+
+
+def test_layout_refuses_out_of_range_integers():
+    with pytest.raises(ProtocolError, match=r"outside 0\.\.4294967295"):
+        CODEC.encode(Command.SET_AXIS_STATE, 1, {"Axis_Requested_State": 2**32})
+    with pytest.raises(ProtocolError):
+        CODEC.encode(Command.SET_AXIS_STATE, 1, {"Axis_Requested_State": 1.5})
+    with pytest.raises(ProtocolError):
+        CODEC.encode(Command.SET_INPUT_VEL, 1, {"Input_Vel": 1e39, "Input_Torque_FF": 0.0})

@@ -1,0 +1,276 @@
+"""``mecanum-hil bench``: every speed figure of the stack, measured in one process.
+
+Figures: control-law step (closed form, generic compiled, and a plain numpy reference), the
+controller node's whole period, the lockstep real-time factor, real-time jitter, and the bus
+budget. ``--quick`` is a reduced run for CI smoke use.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from controller.form import ModelForm
+from controller.generic import compile_system
+from controller.law import UnifiedLaw
+from controller.models import MecanumModel, mecanum_point, mecanum_symbolic
+from controller.node import ControllerNode, NodeState
+from controller.setup import build_supervisor, mecanum_gains
+from controller.supervisor import ModeController
+from controller.trajectories import Reference
+from deploy.buses import open_bus, unique_channel
+from deploy.launcher import InProcessRun
+from mecanum import config
+from mecanum.kinematics import WHEELS, wrap_angle
+from mecanum.protocol import AxisState, Codec, Command, frame_bits
+
+Timer = Callable[[], int]
+
+
+def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
+    values = np.asarray(samples_ns, dtype=float) / 1000.0
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99))}
+
+
+def _time_calls(function: Callable[[int], object], calls: int) -> dict[str, float]:
+    clock = time.perf_counter_ns
+    samples = np.empty(calls, dtype=np.int64)
+    for i in range(calls):
+        start = clock()
+        function(i)
+        samples[i] = clock() - start
+    return _stats(samples)
+
+
+def numpy_reference_law(gains: config.Gains) -> Callable[[list[float], int, Any], np.ndarray]:
+    """The same unified law written plainly: numpy arrays and numpy.linalg.solve on 3x3."""
+    kp = np.array(gains.position_p)
+    kd = np.array(gains.position_d)
+
+    def law(x: list[float], sigma: int, sample: Any) -> np.ndarray:
+        _, _, theta, v1, v2 = x
+        c, s = np.cos(theta), np.sin(theta)
+        position = np.array([x[0], x[1]])
+        velocity = np.array([v1 * c - v2 * s, v1 * s + v2 * c])
+        desired = np.array([sample.x[0], sample.y[0]])
+        desired_rate = np.array([sample.x[1], sample.y[1]])
+        desired_accel = np.array([sample.x[2], sample.y[2]])
+        v_position = desired_accel + kd * (desired_rate - velocity) + kp * (desired - position)
+        if sigma == 1:
+            v_lower = sample.theta[1] + gains.orientation * wrap_angle(sample.theta[0] - theta)
+        else:
+            v_lower = -gains.transversal * v2
+        matrix = np.array(
+            [[c, -s, -v1 * s - v2 * c], [s, c, v1 * c - v2 * s], [0.0, 1.0 - sigma, float(sigma)]]
+        )
+        return np.linalg.solve(matrix, np.array([*v_position, v_lower]))
+
+    return law
+
+
+def bench_control_step(scenario: config.Scenario, calls: int) -> dict[str, Any]:
+    reference = Reference(scenario.trajectory)
+    samples = [reference(0.01 * i) for i in range(1000)]
+    rng = np.random.default_rng(0)
+    states = [
+        [s.x[0] + dx, s.y[0] + dy, th, v1, v2]
+        for s, dx, dy, th, v1, v2 in zip(
+            samples,
+            rng.normal(0, 0.05, 1000),
+            rng.normal(0, 0.05, 1000),
+            rng.uniform(-math.pi, math.pi, 1000),
+            rng.uniform(0.8, 1.4, 1000),
+            rng.uniform(-0.2, 0.2, 1000),
+            strict=True,
+        )
+    ]
+    gains = mecanum_gains(scenario.gains)
+    results: dict[str, Any] = {"calls": calls}
+    models: dict[str, ModelForm] = {
+        "closed_form": MecanumModel(),
+        "generic": compile_system(mecanum_symbolic(), mecanum_point()),
+    }
+    for name, model in models.items():
+        mode = ModeController(UnifiedLaw(model, gains), build_supervisor(scenario))
+
+        def step(i: int, mode: ModeController = mode) -> None:
+            sample = samples[i % 1000]
+            mode.step(sample.t, states[i % 1000], (i // 500) % 2, sample)
+
+        results[name] = _time_calls(step, calls)
+    plain = numpy_reference_law(scenario.gains)
+    results["reference_numpy"] = _time_calls(
+        lambda i: plain(states[i % 1000], (i // 500) % 2, samples[i % 1000]), calls
+    )
+    return results
+
+
+def bench_node_period(scenario: config.Scenario, periods: int) -> dict[str, Any]:
+    """ControllerNode.step with four fresh encoder frames each period, over a virtual bus."""
+    channel = unique_channel("bench")
+    node_bus, drive_bus = open_bus("virtual", channel), open_bus("virtual", channel)
+    codec = Codec()
+    node = ControllerNode(scenario, node_bus, codec)
+    for view in node.drives.values():
+        view.heartbeat_at, view.state = 0.0, int(AxisState.CLOSED_LOOP_CONTROL)
+    node.state = NodeState.RUNNING
+    nodes = [scenario.robot.node_id(w) for w in WHEELS]
+    samples = np.empty(periods, dtype=np.int64)
+    clock = time.perf_counter_ns
+    try:
+        for k in range(periods):
+            t = k * scenario.period
+            for view in node.drives.values():
+                view.heartbeat_at = t
+            for n in nodes:
+                position = 0.01 * k
+                drive_bus.send(
+                    codec.encode(
+                        Command.GET_ENCODER_ESTIMATES,
+                        n,
+                        {"Pos_Estimate": position, "Vel_Estimate": 1.0},
+                    )
+                )
+            start = clock()
+            node.step(t)
+            samples[k] = clock() - start
+            while drive_bus.recv(timeout=0.0) is not None:
+                pass
+    finally:
+        node_bus.shutdown()
+        drive_bus.shutdown()
+    result: dict[str, Any] = {
+        **_stats(samples),
+        "periods": periods,
+        "stop_reason": node.stop_reason,
+    }
+    return result
+
+
+def _at_rate(scenario: config.Scenario, rate: float, duration: float) -> config.Scenario:
+    """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz)."""
+    data = scenario.model_dump(mode="python")
+    data["duration"] = duration
+    data["settle_time"] = min(scenario.settle_time, duration / 2)
+    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= duration]
+    data["controller"]["rate_hz"] = rate
+    data["drive"]["encoder_period"] = max(1.0 / rate, 0.001)
+    data["drive"]["physics_step"] = min(scenario.drive.physics_step, 1.0 / rate)
+    data["operator"]["enabled"] = False
+    return config.Scenario.model_validate(data)
+
+
+def bench_lockstep(
+    scenario: config.Scenario, rates: list[float], duration: float
+) -> dict[str, Any]:
+    results = {}
+    for rate in rates:
+        run = InProcessRun(_at_rate(scenario, rate, duration), None, noise=False, operator=False)
+        summary = run.run()
+        results[f"{rate:g}"] = {
+            "realtime_factor": summary["realtime_factor"],
+            "simulated": summary["duration"],
+            "wall_time": summary["wall_time"],
+        }
+    return results
+
+
+def bench_realtime(
+    scenario: config.Scenario, rates: list[float], duration: float
+) -> dict[str, Any]:
+    results = {}
+    for rate in rates:
+        run = InProcessRun(_at_rate(scenario, rate, duration), None, noise=False, operator=False)
+        summary = run.run(realtime=True)
+        results[f"{rate:g}"] = {
+            "jitter_ms": summary.get("jitter_ms"),
+            "deadline_misses": summary["deadline_misses"],
+            "stop_reason": summary["stop_reason"],
+        }
+    return results
+
+
+def bus_budget(scenario: config.Scenario, rates: list[float]) -> dict[str, Any]:
+    """Frames per period and bus fraction (worst-case stuffing) with encoders at the loop rate."""
+    per_period_bits = 8 * frame_bits(8)  # four Set_Input_Vel and four Get_Encoder_Estimates
+    heartbeat_bits = 4 * frame_bits(8) / scenario.drive.heartbeat_period  # [bit/s]
+    table: dict[str, Any] = {"frames_per_period": 8, "bits_per_period": per_period_bits}
+    for bitrate in (1_000_000, 500_000):
+        key = f"{bitrate // 1000}k"
+        table[key] = {
+            f"{rate:g}": (per_period_bits * rate + heartbeat_bits) / bitrate for rate in rates
+        }
+        table[key]["max_rate_hz"] = (bitrate - heartbeat_bits) / per_period_bits
+    return table
+
+
+def machine_load() -> dict[str, Any]:
+    load1, load5, _ = os.getloadavg()
+    return {"cpus": os.cpu_count(), "loadavg_1m": load1, "loadavg_5m": load5}
+
+
+def run_bench(
+    scenario: config.Scenario, quick: bool, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    def say(text: str) -> None:
+        if progress is not None:
+            progress(text)
+
+    results: dict[str, Any] = {"quick": quick, "machine_before": machine_load()}
+    say("control step")
+    results["control_step_us"] = bench_control_step(scenario, 20_000 if quick else 100_000)
+    say("node period")
+    results["node_period_us"] = bench_node_period(scenario, 2_000 if quick else 20_000)
+    say("lockstep")
+    results["lockstep_realtime_factor"] = bench_lockstep(
+        scenario,
+        [100.0, 1000.0] if quick else [100.0, 200.0, 500.0, 1000.0],
+        5.0 if quick else 60.0,
+    )
+    say("real time")
+    results["realtime"] = bench_realtime(
+        scenario, [100.0, 500.0] if quick else [100.0, 500.0, 1000.0], 2.0 if quick else 20.0
+    )
+    results["bus_load"] = bus_budget(scenario, [100.0, 200.0, 500.0, 1000.0])
+    results["machine_after"] = machine_load()
+    return results
+
+
+def format_table(results: dict[str, Any]) -> str:
+    step = results["control_step_us"]
+    closed, generic, plain = (
+        step[k]["median"] for k in ("closed_form", "generic", "reference_numpy")
+    )
+    node = results["node_period_us"]
+    lines = ["control_step_us            median      p99"]
+    for name in ("closed_form", "generic", "reference_numpy"):
+        lines.append(f"  {name:<24}{step[name]['median']:>7.2f}  {step[name]['p99']:>7.2f}")
+    lines += [
+        f"  closed form / numpy reference: {closed / plain:.3f}",
+        f"  generic / closed form:         {generic / closed:.2f}",
+        f"node_period_us             {node['median']:>7.1f}  {node['p99']:>7.1f}",
+        "lockstep_realtime_factor",
+    ]
+    for rate, v in results["lockstep_realtime_factor"].items():
+        lines.append(f"  {rate:>6} Hz  {v['realtime_factor']:7.1f}x")
+    lines.append("realtime (jitter ms: p50 p99 max, deadline misses)")
+    for rate, v in results["realtime"].items():
+        j = v["jitter_ms"] or {"p50": math.nan, "p99": math.nan, "max": math.nan}
+        figures = f"{j['p50']:6.3f} {j['p99']:6.3f} {j['max']:6.3f}"
+        lines.append(f"  {rate:>6} Hz  {figures}  misses {v['deadline_misses']}")
+    bus = results["bus_load"]
+    lines.append("bus_load (8 frames per period + heartbeats, worst-case stuffing)")
+    for key in ("1000k", "500k"):
+        fractions = "  ".join(
+            f"{rate} Hz {100 * f:5.1f} %" for rate, f in bus[key].items() if rate != "max_rate_hz"
+        )
+        lines.append(f"  {key:>5}: {fractions}  ceiling {bus[key]['max_rate_hz']:.0f} Hz")
+    m0, m1 = results["machine_before"], results["machine_after"]
+    load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
+    lines.append(f"machine: {m0['cpus']} CPUs, {load}")
+    return "\n".join(lines)

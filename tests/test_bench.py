@@ -1,0 +1,22 @@
+"""`mecanum-hil bench --quick` runs and reports every figure (no timing is asserted here)."""
+
+import json
+
+from deploy.cli import main
+
+
+def test_bench_quick_reports_every_figure(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    results = json.loads(path.read_text())
+    step = results["control_step_us"]
+    for name in ("closed_form", "generic", "reference_numpy"):
+        assert step[name]["median"] > 0 and step[name]["p99"] >= step[name]["median"]
+    assert results["node_period_us"]["stop_reason"] is None
+    assert set(results["lockstep_realtime_factor"]) == {"100", "1000"}
+    assert all(v["stop_reason"] is None for v in results["realtime"].values())
+    bus = results["bus_load"]
+    assert bus["frames_per_period"] == 8 and bus["bits_per_period"] == 8 * 135
+    assert 900 < bus["1000k"]["max_rate_hz"] < 930
+    table = capsys.readouterr().out
+    assert "control_step_us" in table and "lockstep_realtime_factor" in table
