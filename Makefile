@@ -6,12 +6,13 @@ STAMP := $(VENV)/.installed
 export RERUN_ANALYTICS := false
 export MPLBACKEND := Agg
 
-.PHONY: test demo lint typecheck bench clean
+.PHONY: test demo lint typecheck bench clean reference
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
 	touch $(STAMP)
 
 lint: $(STAMP)
@@ -33,6 +34,10 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/mecanum-hil bench
+
+# Regenerate the README's scenario file reference from the schema.
+reference: $(STAMP)
+	$(BIN)/python -c "import pathlib, re; from mecanum.reference import markdown_reference as m; p = pathlib.Path('README.md'); t = p.read_text(); b, e = '<!-- reference:begin -->\n', '<!-- reference:end -->'; p.write_text(t[: t.index(b) + len(b)] + m() + t[t.index(e) :])"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

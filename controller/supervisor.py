@@ -56,6 +56,13 @@ class SwitchEvent:
     to_sigma: int
     reason: str
 
+    @classmethod
+    def from_dict(cls, entry: dict[str, Any]) -> SwitchEvent:
+        """The inverse of :meth:`as_dict` (events read back from a summary)."""
+        return cls(
+            entry["t_requested"], entry["t_active"], entry["from"], entry["to"], entry["reason"]
+        )
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "t_requested": round(self.t_requested, 9),

@@ -8,12 +8,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from mecanum import config
 from mecanum.errors import MecanumHilError
 
+VIEWERS = ("none", "spawn", "web")
+VIEWER_HELP = "none: write run.rrd; spawn: native viewer; web: web viewer on 127.0.0.1"
 EXIT_ERROR = 2
 DEFAULT_BENCH_CONFIG = Path(__file__).resolve().parent.parent / "config" / "circle.yaml"
 EXIT_INTERRUPTED = 130
@@ -25,6 +28,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from deploy.outputs import FIGURE, RunDirectory
     from deploy.progress import progress_bar
     from deploy.simulate import simulate
+    from deploy.telemetry import RECORDING, record_trace
 
     scenario = config.load(args.config)
     out = RunDirectory(args.out)
@@ -38,6 +42,15 @@ def _simulate(args: argparse.Namespace) -> int:
         writer.close()
     title = f"{Path(args.config).stem}: {args.controller} law"
     save_paper_figure(TRACE_COLUMNS, result.trace, out.file(FIGURE), title)
+    telemetry = record_trace(
+        out.file(RECORDING),
+        scenario,
+        TRACE_COLUMNS,
+        result.trace,
+        result.events,
+        args.viewer,
+        title,
+    )
     result.summary["scenario"] = str(args.config)
     out.write_summary(result.summary)
     s = result.summary
@@ -47,8 +60,25 @@ def _simulate(args: argparse.Namespace) -> int:
         f"max v2 jump {s['max_v2_jump']:.3f} m/s, energy {s['energy']:.0f} J "
         f"(dexterous only {s['energy_dexterous_only']:.0f} J)"
     )
-    print(f"outputs in {out.path}/: trace.csv summary.json figure.png")
+    print(f"outputs in {out.path}/: trace.csv summary.json figure.png run.rrd")
+    _hold_viewer(telemetry)
     return 0
+
+
+def _hold_viewer(telemetry: object) -> None:
+    """Keep a live viewer up after the run until Ctrl-C, when someone is at the terminal."""
+    url = getattr(telemetry, "url", None)
+    if url is None:
+        return
+    try:
+        if sys.stdin.isatty():
+            print(f"viewer at {url} (Ctrl-C to stop it)")
+            while True:
+                time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        telemetry.close_viewer()  # type: ignore[attr-defined]
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -64,13 +94,23 @@ def _run(args: argparse.Namespace) -> int:
 
         summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
     else:
-        run = InProcessRun(scenario, out, noise=not args.no_noise, operator_port=args.operator_port)
+        run = InProcessRun(
+            scenario,
+            out,
+            noise=not args.no_noise,
+            operator_port=args.operator_port,
+            viewer=args.viewer,
+        )
         if run.operator_url:
             print(f"operator channel on {run.operator_url}", file=sys.stderr)
+        if run.telemetry is not None and run.telemetry.url:
+            print(f"viewer at {run.telemetry.url}", file=sys.stderr)
         label = f"run {Path(args.config).name}" + (" (real time)" if args.realtime else "")
         with progress_bar(scenario.duration, label) as update:
             summary = run.run(realtime=args.realtime, progress=update)
     _print_run(summary, out.path)
+    if not args.processes:
+        _hold_viewer(run.telemetry)
     return 0 if summary.get("stop_reason") is None else 1
 
 
@@ -84,7 +124,7 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
     )
     if summary.get("stop_reason"):
         print(f"stopped: {summary['stop_reason']}")
-    print(f"outputs in {path}/: trace.csv summary.json can.log figure.png")
+    print(f"outputs in {path}/: trace.csv summary.json can.log figure.png run.rrd")
 
 
 def _controller(args: argparse.Namespace) -> int:
@@ -132,11 +172,31 @@ def _operator(args: argparse.Namespace) -> int:
     return 0 if reply.startswith("OK") else 1
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from deploy.compare import compare_figure, load_run, table
+
+    runs = [(Path(d).name, *load_run(Path(d))) for d in (args.dir_a, args.dir_b)]
+    print(table([(name, summary) for name, summary, _, _ in runs]))
+    path = compare_figure(
+        [(name, columns, rows) for name, _, columns, rows in runs], Path(args.out)
+    )
+    print(f"wrote {path}")
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from deploy.bench import format_table, run_bench
+    from deploy.progress import progress_bar
 
     scenario = config.load(args.config)
-    results = run_bench(scenario, args.quick, lambda text: print(f"bench: {text}", file=sys.stderr))
+    with progress_bar(4, "bench", unit="stages") as update:
+        done = {"stages": 0}
+
+        def stage(text: str) -> None:
+            update(done["stages"])
+            done["stages"] += 1
+
+        results = run_bench(scenario, args.quick, stage)
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
@@ -159,7 +219,12 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _schema(args: argparse.Namespace) -> int:
-    print(json.dumps(config.Scenario.model_json_schema(), indent=2))
+    from mecanum.reference import markdown_reference
+
+    if args.markdown:
+        print(markdown_reference(), end="")
+    else:
+        print(json.dumps(config.Scenario.model_json_schema(), indent=2))
     return 0
 
 
@@ -190,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", required=True, help="output directory")
     simulate.add_argument("--controller", choices=("unified", "naive"), default="unified")
     simulate.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
+    simulate.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     simulate.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", help="controller + firmware simulator over a CAN bus")
@@ -201,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--processes", action="store_true", help="controller and firmware as separate processes"
     )
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
+    run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
     run.set_defaults(handler=_run)
 
@@ -245,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
         actions.add_parser(name, help=text)
     operator.set_defaults(handler=_operator)
 
+    compare = commands.add_parser("compare", help="two runs side by side, and their figures")
+    compare.add_argument("dir_a")
+    compare.add_argument("dir_b")
+    compare.add_argument("--out", default="compare.png", help="figure file (default compare.png)")
+    compare.set_defaults(handler=_compare)
+
     bench = commands.add_parser("bench", help="measure the stack's speed figures")
     bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")
     bench.add_argument("--json", help="also write the figures to this file")
@@ -257,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(handler=_check)
 
     schema = commands.add_parser("schema", help="print the JSON schema of scenario files")
+    schema.add_argument(
+        "--markdown", action="store_true", help="the README's key reference instead"
+    )
     schema.set_defaults(handler=_schema)
 
     plot = commands.add_parser("plot", help="redraw figure.png from a run's trace.csv")

@@ -19,7 +19,8 @@ from matplotlib.figure import Figure
 MODE_COLORS = {0: ("0.85", "energy-saving (σ = 0)"), 1: ("#ffd8a8", "dexterous (σ = 1)")}
 
 
-def _shade(axes: Axes, t: np.ndarray, sigma: np.ndarray) -> None:
+def shade_modes(axes: Axes, t: np.ndarray, sigma: np.ndarray) -> None:
+    """Shade energy-saving stretches grey and dexterous ones orange."""
     edges = np.flatnonzero(np.diff(sigma) != 0) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [len(t) - 1]])
@@ -38,7 +39,7 @@ def paper_figure(columns: Sequence[str], trace: np.ndarray, title: str = "") -> 
     bottom = [figure.add_subplot(grid[1, 2 * i : 2 * i + 2]) for i in range(3)]
     axes = [*top, *bottom]
     for ax in axes:
-        _shade(ax, t, sigma)
+        shade_modes(ax, t, sigma)
         ax.grid(alpha=0.3)
         ax.set_xlabel("t [s]")
         ax.set_xlim(t[0], t[-1])

@@ -115,6 +115,7 @@ class InProcessRun:
         channel: str | None = None,
         operator: bool = True,
         operator_port: int | None = None,
+        viewer: str = "none",
     ) -> None:
         from deploy.operator import start_channels
 
@@ -128,6 +129,13 @@ class InProcessRun:
         self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
         self.controller = ControllerNode(scenario, self.controller_bus)
         self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
+        self.telemetry = None
+        if out is not None:
+            from deploy.telemetry import RECORDING, Telemetry
+
+            self.telemetry = Telemetry(
+                out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
+            )
         self.rows: list[tuple[float, ...]] = []
         self.timing = LoopTiming()
         self.steps = 0
@@ -166,6 +174,8 @@ class InProcessRun:
         self.rows.append(full)
         if self.trace is not None:
             self.trace.write(full)
+        if self.telemetry is not None:
+            self.telemetry.write(full)
 
     def step(self) -> None:
         """One lockstep period: firmware to t, then the controller at t."""
@@ -285,6 +295,12 @@ class InProcessRun:
             self.trace.close()
         if self.bus_log is not None:
             self.bus_log.close()
+        if self.telemetry is not None:
+            controller = self.controller
+            self.telemetry.events(
+                controller.supervisor.events, controller.stop_reason, controller.tau
+            )
+            self.telemetry.close()
         for bus in (self.controller_bus, self.firmware_bus):
             bus.shutdown()
         summary = self.summary()

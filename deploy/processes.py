@@ -136,6 +136,21 @@ def _merge(
         from deploy.figures import save_paper_figure
 
         save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), "HIL run (processes)")
+    from controller.supervisor import SwitchEvent
+    from deploy.telemetry import RECORDING, record_trace
+
+    events = [SwitchEvent.from_dict(e) for e in node_summary["events"]]
+    stop = (node_summary["stop_reason"], node_summary["stop_time"])
+    record_trace(
+        out.file(RECORDING),
+        scenario,
+        HIL_COLUMNS,
+        merged,
+        events,
+        "none",
+        "HIL run (processes)",
+        stop,
+    )
     summary["switches"] = node_summary["events"]
     elapsed = float(t_node[-1]) if t_node.size else wall
     summary.update(

@@ -166,8 +166,8 @@ OrientationPath = Annotated[ConstantOrientation | LinearOrientation, Field(discr
 class Trajectory(Section):
     """Desired outputs: position y1_d(t) and orientation y2_d(t)."""
 
-    position: PositionPath
-    orientation: OrientationPath
+    position: PositionPath = _field(description="circle, line or spline (key `type`).")
+    orientation: OrientationPath = _field(description="constant or linear (key `type`).")
 
 
 class Gains(Section):
@@ -328,18 +328,18 @@ class Scenario(Section):
 
     duration: Real = _field(description="Simulated time [s].", gt=0, le=86400)
     settle_time: Real = _field(0.0, "Metrics are taken after this time [s].", ge=0)
-    robot: Robot
-    initial_state: InitialState = InitialState()
-    trajectory: Trajectory
-    gains: Gains
-    sigma: SigmaSchedule
+    robot: Robot = _field(description="Geometry, limits and drive wiring.")
+    initial_state: InitialState = _field(InitialState(), "State at t = 0.")
+    trajectory: Trajectory = _field(description="Desired position and orientation.")
+    gains: Gains = _field(description="Gains of eq. (control2).")
+    sigma: SigmaSchedule = _field(description="The scripted requested mode.")
     noise: Noise | None = _field(None, "Actuation noise; absent means none.")
-    controller: ControllerSettings = ControllerSettings()
-    supervisor: Supervisor = Supervisor()
-    energy: Energy = Energy()
-    drive: Drive = Drive()
-    bus: Bus = Bus()
-    operator: Operator = Operator()
+    controller: ControllerSettings = _field(ControllerSettings(), "Loop rate and safety bounds.")
+    supervisor: Supervisor = _field(Supervisor(), "When energy-saving mode may be active.")
+    energy: Energy = _field(Energy(), "The power proxy of the energy figures.")
+    drive: Drive = _field(Drive(), "The motor drives and their simulation.")
+    bus: Bus = _field(Bus(), "The CAN interface.")
+    operator: Operator = _field(Operator(), "The operator command channel.")
 
     @model_validator(mode="after")
     def _times_within_run(self) -> Scenario:

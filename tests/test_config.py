@@ -120,3 +120,12 @@ def test_debug_flag_shows_the_traceback(tmp_path):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
     with pytest.raises(ConfigError):
         main(["--debug", "check", str(path)])
+
+
+def test_readme_reference_matches_the_schema():
+    from mecanum.reference import markdown_reference
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    begin, end = "<!-- reference:begin -->\n", "<!-- reference:end -->"
+    section = readme[readme.index(begin) + len(begin) : readme.index(end)]
+    assert section == markdown_reference(), "regenerate with: make reference"

@@ -1,0 +1,416 @@
+"""run.rrd: the run as a rerun recording, written to file and optionally shown live.
+
+Entities on the ``sim_time`` timeline [s]: the robot on the plane (footprint, heading, wheels) at
+the true pose, and at the odometry pose in HIL; desired, actual and odometry paths; the stretches
+where dexterous mode is requested; error, velocity, input and wheel series; the requested and
+active mode as state timelines; supervisor events as text. A blueprint lays it out: the plane on
+the left, the time series stacked on the right.
+
+Viewers are started only on request, bound to 127.0.0.1, with rerun's analytics disabled.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+import socket
+import subprocess
+import time
+import urllib.parse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.supervisor import SwitchEvent
+from controller.trajectories import Reference, SigmaSchedule
+from mecanum import config
+from mecanum.errors import ConfigError
+from mecanum.kinematics import WHEELS, wrap_angle
+
+log = logging.getLogger(__name__)
+
+RECORDING = "run.rrd"
+VIEWERS = ("none", "spawn", "web")
+MODE_LABELS = {0: "energy-saving", 1: "dexterous"}
+MODE_COLORS = {"energy-saving": (150, 150, 150), "dexterous": (255, 160, 60)}
+WHEEL_COLORS = {
+    "fl": (31, 119, 180),
+    "fr": (214, 39, 40),
+    "rr": (44, 160, 44),
+    "rl": (148, 103, 189),
+}
+ROBOT_RATE_HZ = 20.0
+"""How often the robot's footprint is drawn [Hz]; the series carry every row."""
+PATH_EVERY = 0.5
+"""How often the growing path strips are re-sent [s]."""
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def disable_analytics(rerun: str) -> None:
+    """Opt out of the viewer's usage data before any viewer starts."""
+    subprocess.run([rerun, "analytics", "disable"], capture_output=True, check=False, timeout=30)  # noqa: S603
+
+
+def rerun_executable() -> str:
+    """The ``rerun`` command installed with rerun-sdk."""
+    here = Path(__file__).resolve()
+    for candidate in (
+        Path(shutil.which("rerun") or ""),
+        here.parent.parent / ".venv" / "bin" / "rerun",
+    ):
+        if candidate.name and candidate.is_file():
+            return str(candidate)
+    raise ConfigError("--viewer: the rerun command (from rerun-sdk) is not on PATH")
+
+
+def footprint(x: float, y: float, theta: float, lx: float, ly: float) -> list[list[float]]:
+    """The closed outline of the chassis [m] at a pose."""
+    c, s = math.cos(theta), math.sin(theta)
+    corners = [(lx, ly), (-lx, ly), (-lx, -ly), (lx, -ly), (lx, ly)]
+    return [[x + c * a - s * b, y + s * a + c * b] for a, b in corners]
+
+
+def wheel_outlines(
+    x: float, y: float, theta: float, lx: float, ly: float, r: float
+) -> list[list[list[float]]]:
+    """The four wheels as small rectangles, in wheel order."""
+    c, s = math.cos(theta), math.sin(theta)
+    offsets = {"fl": (lx, ly), "fr": (lx, -ly), "rr": (-lx, -ly), "rl": (-lx, ly)}
+    outlines = []
+    for wheel in WHEELS:
+        ox, oy = offsets[wheel.key]
+        box = [
+            (ox + r, oy + 0.4 * r),
+            (ox - r, oy + 0.4 * r),
+            (ox - r, oy - 0.4 * r),
+            (ox + r, oy - 0.4 * r),
+            (ox + r, oy + 0.4 * r),
+        ]
+        outlines.append([[x + c * a - s * b, y + s * a + c * b] for a, b in box])
+    return outlines
+
+
+class Telemetry:
+    """Streams trace rows into a rerun recording (file, plus a local viewer on request)."""
+
+    def __init__(
+        self,
+        path: Path,
+        scenario: config.Scenario,
+        columns: Sequence[str],
+        viewer: str = "none",
+        title: str = "mecanum-hil",
+    ) -> None:
+        import rerun as rr
+        import rerun.blueprint as rrb
+
+        if viewer not in VIEWERS:
+            raise ConfigError(f"--viewer {viewer}: expected one of {', '.join(VIEWERS)}")
+        self.rr = rr
+        self.path = path
+        self.scenario = scenario
+        self.columns = list(columns)
+        self.index = {name: i for i, name in enumerate(self.columns)}
+        self.truth = "x_true" in self.index
+        self.measured = "wheel_meas_fl" in self.index
+        self.viewer_process: subprocess.Popen[bytes] | None = None
+        self.url: str | None = None
+        self.rec = rr.RecordingStream("mecanum-hil", recording_id=f"{title}-{time.time_ns()}")
+        sinks: list[Any] = [rr.FileSink(str(path))]
+        if viewer != "none":
+            sinks.append(rr.GrpcSink(self._start_viewer(viewer)))
+        self.rec.set_sinks(*sinks, default_blueprint=self._blueprint(rrb))
+        self.rec.send_recording_name(title)
+        self._rows: list[Sequence[float]] = []
+        self._sent = 0
+        self._path_points: dict[str, list[list[float]]] = {"actual": [], "odometry": []}
+        robot_every = scenario.controller.rate_hz / ROBOT_RATE_HZ
+        self._robot_every = max(1, round(robot_every))
+        self._path_every = max(1, round(PATH_EVERY * scenario.controller.rate_hz))
+        self._row_count = 0
+        self._last_mode: dict[str, int | None] = {"requested": None, "active": None}
+        self._static()
+
+    # -- set-up --------------------------------------------------------------------------
+    def _start_viewer(self, viewer: str) -> str:
+        rerun = rerun_executable()
+        disable_analytics(rerun)
+        grpc_port = _free_port()
+        command = [rerun, "--bind", "127.0.0.1", "--port", str(grpc_port)]
+        if viewer == "web":
+            web_port = _free_port()
+            command += ["--serve-web", "--web-viewer-port", str(web_port)]
+        # rerun-sdk's own executable, arguments built here: no shell, no outside input.
+        quiet = subprocess.DEVNULL
+        self.viewer_process = subprocess.Popen(command, stdout=quiet, stderr=quiet)  # noqa: S603
+        grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", grpc_port)) == 0:
+                    break
+            time.sleep(0.05)
+        else:
+            self.close_viewer()
+            raise ConfigError("--viewer: the rerun viewer did not start within 15 s")
+        if viewer == "web":
+            self.url = f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+        else:
+            self.url = grpc_url
+        return grpc_url
+
+    def _blueprint(self, rrb: Any) -> Any:
+        series = [
+            rrb.TimeSeriesView(origin="/errors", name="tracking errors"),
+            rrb.TimeSeriesView(contents=["/velocity/**", "/input/**"], name="v1, v2, u3"),
+            rrb.TimeSeriesView(origin="/wheels", name="wheel speeds [rad/s]"),
+            rrb.StateTimelineView(origin="/mode", name="mode"),
+            rrb.TextLogView(origin="/events", name="supervisor events"),
+        ]
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial2DView(origin="/world", name="plane"),
+                rrb.Vertical(*series, row_shares=[3, 3, 3, 1, 2]),
+                column_shares=[3, 2],
+            ),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed"),
+        )
+
+    def _static(self) -> None:
+        rr, rec, scenario = self.rr, self.rec, self.scenario
+        reference = Reference(scenario.trajectory)
+        times = np.arange(0.0, scenario.duration + 1e-9, 0.1)
+        desired = [[reference(t).x[0], reference(t).y[0]] for t in times]
+        rec.log(
+            "world/path/desired",
+            rr.LineStrips2D([desired], colors=[(120, 120, 120)], radii=0.02),
+            static=True,
+        )
+        schedule = SigmaSchedule(scenario.sigma)
+        zones = []
+        current: list[list[float]] = []
+        for t, point in zip(times, desired, strict=True):
+            if schedule(t) == 1:
+                current.append(point)
+            elif current:
+                zones.append(current)
+                current = []
+        if current:
+            zones.append(current)
+        if zones:
+            rec.log(
+                "world/zones",
+                rr.LineStrips2D(
+                    zones,
+                    colors=[(255, 160, 60, 110)],
+                    radii=0.25,
+                    labels=["dexterous requested"] * len(zones),
+                ),
+                static=True,
+            )
+        for name in ("requested", "active"):
+            rec.log(
+                f"mode/{name}",
+                rr.StateConfiguration(
+                    values=list(MODE_COLORS),
+                    labels=list(MODE_COLORS),
+                    colors=list(MODE_COLORS.values()),
+                ),
+                static=True,
+            )
+        styles = {
+            "errors/position": ("|p_d - p| [m]", (214, 39, 40)),
+            "errors/orientation": ("wrap(theta_d - theta) [rad]", (44, 160, 44)),
+            "velocity/v1": ("v1 [m/s]", (31, 119, 180)),
+            "velocity/v2": ("v2 [m/s]", (255, 127, 14)),
+            "input/u3": ("u3 [rad/s]", (23, 190, 207)),
+        }
+        for wheel, color in WHEEL_COLORS.items():
+            styles[f"wheels/cmd/{wheel}"] = (f"{wheel} commanded", color)
+            if self.measured:
+                dim = (color[0] // 2, color[1] // 2, color[2] // 2)
+                styles[f"wheels/meas/{wheel}"] = (f"{wheel} measured", dim)
+        for entity, (name, color) in styles.items():
+            rec.log(entity, rr.SeriesLines(names=[name], colors=[color]), static=True)
+
+    # -- rows ----------------------------------------------------------------------------
+    def write(self, row: Sequence[float]) -> None:
+        """One trace row (columns as given at construction)."""
+        self._rows.append(row)
+        self._row_count += 1
+        col = self.index
+        t = row[col["t"]]
+        for name, key in (("requested", "sigma_requested"), ("active", "sigma")):
+            value = int(row[col[key]])
+            if value != self._last_mode[name]:
+                self._last_mode[name] = value
+                self.rec.set_time("sim_time", duration=t)
+                self.rec.log(f"mode/{name}", self.rr.StateChange(state=MODE_LABELS[value]))
+        # x, y, theta are the true pose offline, the odometry over a bus (with *_true beside).
+        odometry = self.measured
+        if self.truth or not odometry:
+            self._path_points["actual"].append(
+                list(self._pose(row, "_true" if self.truth else "")[:2])
+            )
+        if odometry:
+            self._path_points["odometry"].append([row[col["x"]], row[col["y"]]])
+        if self._row_count % self._robot_every == 1 or self._robot_every == 1:
+            self.rec.set_time("sim_time", duration=t)
+            if self.truth or not odometry:
+                self._draw_robot(
+                    "world/robot", self._pose(row, "_true" if self.truth else ""), (40, 40, 40)
+                )
+            if odometry:
+                self._draw_robot("world/odometry_robot", self._pose(row, ""), (31, 119, 180))
+        if self._row_count % self._path_every == 0:
+            self._send_paths(t)
+            self._send_series()
+
+    def _pose(self, row: Sequence[float], suffix: str) -> tuple[float, float, float]:
+        col = self.index
+        return row[col["x" + suffix]], row[col["y" + suffix]], row[col["theta" + suffix]]
+
+    def _draw_robot(
+        self, entity: str, pose: tuple[float, float, float], color: tuple[int, int, int]
+    ) -> None:
+        rr, robot = self.rr, self.scenario.robot
+        x, y, theta = pose
+        lx, ly = robot.half_length, robot.half_width
+        outline = footprint(x, y, theta, lx + 0.05, ly + 0.05)
+        self.rec.log(f"{entity}/footprint", rr.LineStrips2D([outline], colors=[color], radii=0.015))
+        self.rec.log(
+            f"{entity}/heading",
+            rr.Arrows2D(
+                origins=[[x, y]],
+                vectors=[[0.6 * math.cos(theta), 0.6 * math.sin(theta)]],
+                colors=[color],
+            ),
+        )
+        wheels = wheel_outlines(x, y, theta, lx, ly + 0.02, robot.wheel_radius)
+        self.rec.log(
+            f"{entity}/wheels",
+            rr.LineStrips2D(wheels, colors=list(WHEEL_COLORS.values()), radii=0.01),
+        )
+
+    def _send_paths(self, t: float) -> None:
+        rr = self.rr
+        self.rec.set_time("sim_time", duration=t)
+        if self._path_points["actual"]:
+            strip = rr.LineStrips2D(
+                [self._path_points["actual"]], colors=[(20, 20, 20)], radii=0.015
+            )
+            self.rec.log("world/path/actual", strip)
+        if self._path_points["odometry"]:
+            self.rec.log(
+                "world/path/odometry",
+                rr.LineStrips2D(
+                    [self._path_points["odometry"]], colors=[(31, 119, 180)], radii=0.01
+                ),
+            )
+
+    def _send_series(self) -> None:
+        rr, col = self.rr, self.index
+        rows = np.asarray(self._rows[self._sent :], dtype=float)
+        if rows.size == 0:
+            return
+        self._sent = len(self._rows)
+        suffix = "_true" if self.truth else ""
+        times = rr.TimeColumn("sim_time", duration=rows[:, col["t"]])
+        error = np.hypot(
+            rows[:, col["x_d"]] - rows[:, col["x" + suffix]],
+            rows[:, col["y_d"]] - rows[:, col["y" + suffix]],
+        )
+        orientation = np.array(
+            [
+                wrap_angle(d - a)
+                for d, a in zip(
+                    rows[:, col["theta_d"]], rows[:, col["theta" + suffix]], strict=True
+                )
+            ]
+        )
+        series = {
+            "errors/position": error,
+            "errors/orientation": orientation,
+            "velocity/v1": rows[:, col["v1"]],
+            "velocity/v2": rows[:, col["v2"]],
+            "input/u3": rows[:, col["u3"]],
+        }
+        for wheel in WHEELS:
+            series[f"wheels/cmd/{wheel.key}"] = rows[:, col[f"wheel_{wheel.key}"]]
+            if self.measured:
+                series[f"wheels/meas/{wheel.key}"] = rows[:, col[f"wheel_meas_{wheel.key}"]]
+        for entity, values in series.items():
+            self.rec.send_columns(
+                entity, indexes=[times], columns=rr.Scalars.columns(scalars=values)
+            )
+
+    def events(
+        self,
+        events: Sequence[SwitchEvent],
+        stop_reason: str | None = None,
+        stop_time: float | None = None,
+    ) -> None:
+        """Supervisor events (and a stop) as text log entries at their times."""
+        rr = self.rr
+        for event in events:
+            self.rec.set_time("sim_time", duration=event.t_active)
+            text = (
+                f"{MODE_LABELS[event.from_sigma]} -> {MODE_LABELS[event.to_sigma]}: {event.reason} "
+                f"(requested at {event.t_requested:.2f} s)"
+            )
+            level = "WARN" if event.reason.startswith("fallback") else "INFO"
+            self.rec.log("events", rr.TextLog(text, level=level))
+        if stop_reason:
+            self.rec.set_time("sim_time", duration=stop_time or 0.0)
+            self.rec.log("events", rr.TextLog(f"stopped: {stop_reason}", level="ERROR"))
+
+    def close(self) -> None:
+        """Send what is buffered and flush the file; idempotent."""
+        if self.rec is None:
+            return
+        if self._rows:
+            self._send_paths(self._rows[-1][self.index["t"]])
+        self._send_series()
+        self.rec.flush(timeout_sec=30.0)
+        self.rec.disconnect()
+        self.rec = None  # type: ignore[assignment]
+
+    def close_viewer(self) -> None:
+        if self.viewer_process is not None and self.viewer_process.poll() is None:
+            self.viewer_process.terminate()
+            try:
+                self.viewer_process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.viewer_process.kill()
+        self.viewer_process = None
+
+
+def record_trace(
+    path: Path,
+    scenario: config.Scenario,
+    columns: Sequence[str],
+    rows: np.ndarray,
+    events: Sequence[SwitchEvent],
+    viewer: str = "none",
+    title: str = "mecanum-hil",
+    stop: tuple[str | None, float | None] = (None, None),
+) -> Telemetry:
+    """A finished trace as a recording; returns the (closed) telemetry, its viewer still up."""
+    telemetry = Telemetry(path, scenario, columns, viewer, title)
+    try:
+        for row in rows:
+            telemetry.write(row)
+        telemetry.events(events, *stop)
+    finally:
+        telemetry.close()
+    return telemetry
