@@ -41,6 +41,10 @@ from mecanum.protocol import (
 log = logging.getLogger(__name__)
 
 SEND_ATTEMPTS = 3
+CONFIGURE_RETRY = 0.25
+"""Seconds after which start-up sends the configuration again to drives not yet armed."""
+KNOWN_AXIS_STATES = frozenset(range(14))
+"""ODrive's axis states 0..13; anything else in a heartbeat is a damaged frame."""
 RECORD_COLUMNS: tuple[str, ...] = (
     "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
     "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
@@ -73,6 +77,8 @@ class DriveView:
     encoder_at: float | None = None
     position: float = 0.0  # [rev]
     velocity: float = 0.0  # [rev/s]
+    fault_reports: int = 0
+    """Consecutive heartbeats that reported an error or a state other than closed loop."""
 
 
 @dataclass
@@ -113,6 +119,7 @@ class ControllerNode:
         self.v1, self.v2 = start.v1, start.v2
         self.state = NodeState.STARTING
         self.started_at: float | None = None
+        self.configured_at = 0.0
         self.phase_since = 0.0
         self.running_steps = 0
         """Periods run so far: the reference time is running_steps * period [s]."""
@@ -120,6 +127,7 @@ class ControllerNode:
         self.stop_reason: str | None = None
         self.stop_time: float | None = None
         self.last_command = (0.0, 0.0, 0.0, 0.0)
+        self.last_command_at: float | None = None
         self._lock = threading.Lock()
         self._mode_override: int | None = None
         self._pause_requested = False
@@ -247,10 +255,12 @@ class ControllerNode:
             timeout = self.scenario.controller.startup_timeout
             raise StartupError(f"no heartbeat from node ID(s) {names} within {timeout} s")
 
-    def _configure_drives(self, t: float) -> None:
+    def _configure_drives(self, t: float, nodes: Sequence[int] | None = None) -> None:
+        """Clear errors, set limits and velocity control, arm; ``nodes``: only those drives."""
         drive = self.scenario.drive
         input_mode = InputMode.VEL_RAMP if drive.input_mode == "vel_ramp" else InputMode.PASSTHROUGH
-        for node in self.drives:
+        self.configured_at = t
+        for node in self.drives if nodes is None else nodes:
             self._send(self.codec.encode(Command.CLEAR_ERRORS, node, {"Identify": 0}))
             self._send(
                 self.codec.encode(
@@ -295,6 +305,10 @@ class ControllerNode:
         if all(armed) and fresh:
             self.state = NodeState.RUNNING
             return
+        if t - self.configured_at >= CONFIGURE_RETRY:
+            # A configuration frame may have been lost: send it again to the drives not armed.
+            waiting = [d.node for d, ok in zip(self.drives.values(), armed, strict=True) if not ok]
+            self._configure_drives(t, waiting)
         if t - self.phase_since > self.scenario.controller.startup_timeout:
             refusing = [
                 f"{self._label(d.node)} in {state_name(d.state)}, errors {error_names(d.errors)}"
@@ -320,7 +334,8 @@ class ControllerNode:
             ):
                 silence = 1000 * (t - drive.heartbeat_at)
                 return f"drive node {self._label(node)} silent: no heartbeat for {silence:.0f} ms"
-            if drive.errors or drive.state != AxisState.CLOSED_LOOP_CONTROL:
+            confirmed = drive.fault_reports >= controller.fault_confirmations
+            if confirmed and (drive.errors or drive.state != AxisState.CLOSED_LOOP_CONTROL):
                 return (
                     f"drive node {self._label(node)} reports {state_name(drive.state)}, "
                     f"errors {error_names(drive.errors)}"
@@ -372,14 +387,38 @@ class ControllerNode:
             if frame.remote:
                 continue
             if frame.command is Command.HEARTBEAT:
+                state = int(frame.signals["Axis_State"])
+                if state not in KNOWN_AXIS_STATES:
+                    self.counters.bad_frames["implausible"] += 1
+                    continue
                 drive.heartbeat_at = t
-                drive.state = int(frame.signals["Axis_State"])
+                drive.state = state
                 drive.errors = int(frame.signals["Axis_Error"])
+                faulty = bool(drive.errors) or state != AxisState.CLOSED_LOOP_CONTROL
+                drive.fault_reports = drive.fault_reports + 1 if faulty else 0
             elif frame.command is Command.GET_ENCODER_ESTIMATES:
+                position = float(frame.signals["Pos_Estimate"])
+                velocity = float(frame.signals["Vel_Estimate"])
+                if not self._plausible(drive, t, position, velocity):
+                    self.counters.bad_frames["implausible"] += 1
+                    continue
                 drive.encoder_at = t
-                drive.position = float(frame.signals["Pos_Estimate"])
-                drive.velocity = float(frame.signals["Vel_Estimate"])
+                drive.position = position
+                drive.velocity = velocity
             # host-bound commands from another host, or Get_Error replies: nothing to do
+
+    def _plausible(self, drive: DriveView, t: float, position: float, velocity: float) -> bool:
+        """Whether an encoder estimate can be physical: a corrupted frame can decode finely."""
+        limit = 2.0 * self.scenario.drive.vel_limit  # [rev/s]
+        if abs(velocity) > limit:
+            return False
+        if drive.encoder_at is None:
+            return True
+        elapsed = max(t - drive.encoder_at, self.period)
+        return (
+            abs(position - drive.position)
+            <= limit * elapsed + 1.0 / self.scenario.drive.counts_per_rev
+        )
 
     def _send(self, message: can.Message) -> None:
         for attempt in range(SEND_ATTEMPTS):
@@ -389,7 +428,7 @@ class ControllerNode:
                 return
             except can.CanError as exc:
                 self.counters.send_retries += 1
-                log.warning("send attempt %d failed: %s", attempt + 1, exc)
+                log.debug("send attempt %d failed: %s", attempt + 1, exc)
         raise SafetyError(
             f"bus send failed {SEND_ATTEMPTS} times (frame 0x{message.arbitration_id:03X})"
         )
@@ -404,6 +443,7 @@ class ControllerNode:
                 )
             )
         self.last_command = tuple(wheels)  # type: ignore[assignment]
+        self.last_command_at = t
 
 
 def state_name(state: int) -> str:

@@ -100,6 +100,7 @@ def _run(args: argparse.Namespace) -> int:
             noise=not args.no_noise,
             operator_port=args.operator_port,
             viewer=args.viewer,
+            realtime_priority=scenario.controller.realtime_priority if args.realtime else None,
         )
         if run.operator_url:
             print(f"operator channel on {run.operator_url}", file=sys.stderr)
@@ -181,6 +182,17 @@ def _compare(args: argparse.Namespace) -> int:
         [(name, columns, rows) for name, _, columns, rows in runs], Path(args.out)
     )
     print(f"wrote {path}")
+    return 0
+
+
+def _faults(args: argparse.Namespace) -> int:
+    from deploy.faults import fault_table, format_fault_table
+
+    scenario = config.load(args.config)
+    rows = fault_table(scenario, args.seed)
+    print(format_fault_table(rows))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     return 0
 
 
@@ -317,6 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("dir_b")
     compare.add_argument("--out", default="compare.png", help="figure file (default compare.png)")
     compare.set_defaults(handler=_compare)
+
+    faults = commands.add_parser("faults", help="the standard fault table of a scenario (lockstep)")
+    faults.add_argument("config")
+    faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
+    faults.add_argument("--json", help="also write the rows to this file")
+    faults.set_defaults(handler=_faults)
 
     bench = commands.add_parser("bench", help="measure the stack's speed figures")
     bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")

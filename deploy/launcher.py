@@ -11,6 +11,7 @@ import logging
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -25,8 +26,10 @@ import numpy as np
 from controller.node import RECORD_COLUMNS, ControllerNode, NodeState
 from deploy.buses import TappedBus, open_bus, unique_channel
 from deploy.buslog import CAN_LOG, BusLog
+from deploy.faults import NodeFaults
+from deploy.faults import wrap as wrap_faults
 from deploy.metrics import summarize
-from deploy.outputs import RunDirectory, TraceWriter
+from deploy.outputs import BackgroundWriter, RunDirectory, TraceWriter
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
@@ -36,6 +39,26 @@ TRUTH_COLUMNS = ("x_true", "y_true", "theta_true")
 NODE_COLUMNS: tuple[str, ...] = (*RECORD_COLUMNS, "t_node")
 """A controller's own trace: its record and the node time [s] of each row."""
 HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *TRUTH_COLUMNS)
+
+
+REALTIME_SWITCH_INTERVAL = 0.0005
+"""GIL switch interval during real-time runs [s]."""
+
+
+def use_realtime_priority(priority: int | None) -> bool:
+    """Put the calling thread (and the threads it starts later) under SCHED_FIFO.
+
+    Threads inherit the policy of their creator, so calling this before a run starts its threads
+    keeps a busy lower-priority process from descheduling whichever thread holds the GIL.
+    """
+    if priority is None or not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        log.warning("controller.realtime_priority %d not applied: %s", priority, exc)
+        return False
+    return True
 
 
 class Terminated(KeyboardInterrupt):
@@ -116,16 +139,28 @@ class InProcessRun:
         operator: bool = True,
         operator_port: int | None = None,
         viewer: str = "none",
+        realtime_priority: int | None = None,
     ) -> None:
         from deploy.operator import start_channels
 
+        self.realtime_priority = use_realtime_priority(realtime_priority)
         self.scenario = scenario
         self.out = out
         self.channel = channel or unique_channel()
         self.clock = 0.0
         self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
-        self.firmware_bus = TappedBus(open_bus("virtual", self.channel), self._record_rx)
-        self.controller_bus = TappedBus(open_bus("virtual", self.channel), self._record_tx)
+        faults = scenario.faults
+        clock = self._now
+        self.firmware_bus = wrap_faults(
+            TappedBus(open_bus("virtual", self.channel), self._record_rx), faults, clock, "firmware"
+        )
+        self.controller_bus = wrap_faults(
+            TappedBus(open_bus("virtual", self.channel), self._record_tx),
+            faults,
+            clock,
+            "controller",
+        )
+        self.node_faults = NodeFaults(faults)
         self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
         self.controller = ControllerNode(scenario, self.controller_bus)
         self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
@@ -136,6 +171,8 @@ class InProcessRun:
             self.telemetry = Telemetry(
                 out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
             )
+        sinks = [sink for sink in (self.trace, self.telemetry) if sink is not None]
+        self.writer = BackgroundWriter(sinks)
         self.rows: list[tuple[float, ...]] = []
         self.timing = LoopTiming()
         self.steps = 0
@@ -162,29 +199,43 @@ class InProcessRun:
         if self.bus_log is not None:
             self.bus_log.record(message, self.clock, rx=True)
 
+    def _now(self) -> float:
+        return self.clock
+
     @property
     def finished(self) -> bool:
         return (
             self.controller.state is NodeState.STOPPED
             or self.controller.tau >= self.scenario.duration - 1e-9
+            or self.node_faults.done
+            or self.clock > self.scenario.duration + 10.0  # a frozen controller's run ends too
         )
+
+    def _step_firmware(self, t: float) -> None:
+        if not self.node_faults.firmware_alive(t) and not self.firmware.silent:
+            self.firmware.silence()
+        self.firmware.step(t)
+        disarms = [axis.disarmed_at for axis in self.firmware.axes.values()]
+        self.node_faults.observe(t, disarms, self.firmware.wheel_speeds())
+
+    def _step_controller(self, t: float) -> None:
+        if not self.node_faults.controller_alive(t):
+            return
+        row = self.controller.step(t)
+        if row is not None:
+            self._row(row)
 
     def _row(self, row: tuple[float, ...]) -> None:
         full = (*row, self.clock, *self.firmware.plant.pose)
         self.rows.append(full)
-        if self.trace is not None:
-            self.trace.write(full)
-        if self.telemetry is not None:
-            self.telemetry.write(full)
+        self.writer.write(full)
 
     def step(self) -> None:
         """One lockstep period: firmware to t, then the controller at t."""
         t = self.steps * self.scenario.period
         self.clock = t
-        self.firmware.step(t)
-        row = self.controller.step(t)
-        if row is not None:
-            self._row(row)
+        self._step_firmware(t)
+        self._step_controller(t)
         self.steps += 1
 
     def run(
@@ -220,16 +271,18 @@ class InProcessRun:
     def _run_realtime(self, progress: Callable[[float], None] | None) -> None:
         stop = threading.Event()
         start = time.monotonic()
+        # Python hands the GIL over every 5 ms by default: a busy thread (the operator channel
+        # under a flood) could hold the control loop that long. 0.5 ms bounds the wait.
+        previous_interval = sys.getswitchinterval()
+        sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
 
         def firmware_step(t: float) -> bool:
-            self.firmware.step(t)
+            self._step_firmware(t)
             return not stop.is_set()
 
         def controller_step(t: float) -> bool:
             self.clock = t
-            row = self.controller.step(t)
-            if row is not None:
-                self._row(row)
+            self._step_controller(t)
             self.steps += 1
             if progress is not None and self.steps % 50 == 0:
                 progress(self.controller.tau)
@@ -245,6 +298,7 @@ class InProcessRun:
         finally:
             stop.set()
             worker.join(timeout=1.0)
+            sys.setswitchinterval(previous_interval)
 
     def summary(self) -> dict[str, Any]:
         scenario = self.scenario
@@ -260,6 +314,14 @@ class InProcessRun:
             summary.update({"duration": 0.0, "switches": []})
         counters = self.controller.counters
         simulated = self.controller.tau
+        if self.scenario.faults is not None:
+            buses = {"to_drives": self.controller_bus, "to_host": self.firmware_bus}
+            summary["faults"] = {
+                "bus": {name: dict(getattr(bus, "counts", {})) for name, bus in buses.items()},
+                **self.node_faults.figures(
+                    self.controller.last_command_at, self.controller.stop_time
+                ),
+            }
         bits = self.bus_log.bits if self.bus_log else 0
         elapsed = self.clock if self.clock > 0 else float("nan")
         summary.update(
@@ -278,7 +340,9 @@ class InProcessRun:
                 "stop_time": self.controller.stop_time,
                 "error": self.error,
                 "pids": {"controller": os.getpid(), "firmware": os.getpid()},
+                "operator_refused": sum(getattr(c, "refused", 0) for c in self.channels),
                 **self.timing.figures(),
+                "realtime_priority": self.realtime_priority,
             }
         )
         return summary
@@ -291,6 +355,7 @@ class InProcessRun:
         from deploy.operator import close_channels
 
         close_channels(self.channels)
+        self.writer.drain()
         if self.trace is not None:
             self.trace.close()
         if self.bus_log is not None:

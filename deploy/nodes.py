@@ -22,6 +22,7 @@ from deploy.launcher import (
     Terminated,
     paced_loop,
     termination_as_interrupt,
+    use_realtime_priority,
 )
 from deploy.operator import close_channels, start_channels
 from deploy.outputs import RunDirectory
@@ -49,6 +50,7 @@ def run_controller(
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal."""
     import json
 
+    use_realtime_priority(scenario.controller.realtime_priority)
     bus_log = BusLog(out.file(CAN_LOG))
     clock = {"t": 0.0}
     bus = TappedBus(

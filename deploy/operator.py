@@ -12,9 +12,10 @@ from __future__ import annotations
 import hmac
 import json
 import logging
+import selectors
 import socket
-import socketserver
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, Protocol
 from urllib.parse import urlparse
@@ -25,6 +26,8 @@ from mecanum.errors import ConfigError, MecanumHilError
 log = logging.getLogger(__name__)
 
 MAX_LINE = 256
+RATE_LIMIT = 50.0
+"""Lines per second one client may send (burst: twice that); a flood is disconnected."""
 DEFAULT_URL = "tcp://127.0.0.1:7700"
 MODES = {"DEXTEROUS": 1, "ENERGY_SAVING": 0}
 
@@ -87,38 +90,30 @@ def handle_line(target: Controllable, session: Session, raw: bytes) -> str:
     return f"ERR unknown command {verb}"
 
 
-class _Handler(socketserver.StreamRequestHandler):
-    server: OperatorServer
-    timeout = 30.0
+class _Client:
+    """One TCP client: its socket, unread bytes, session and line allowance."""
 
-    def handle(self) -> None:
-        server = self.server
-        if not server.admit():
-            self.wfile.write(b"ERR too many connections\n")
-            return
-        try:
-            session = Session(server.token)
-            while True:
-                raw = self.rfile.readline(MAX_LINE + 2)
-                if not raw:
-                    return
-                if not raw.endswith(b"\n"):
-                    self.wfile.write(f"ERR line longer than {MAX_LINE} bytes\n".encode())
-                    return  # the rest of an over-long line cannot be trusted: drop the client
-                self.wfile.write(
-                    (handle_line(server.target, session, raw.rstrip(b"\r\n")) + "\n").encode()
-                )
-        except (OSError, TimeoutError):
-            return
-        finally:
-            server.release()
+    def __init__(self, sock: socket.socket, token: str | None) -> None:
+        self.sock = sock
+        self.buffer = b""
+        self.session = Session(token)
+        self.allowance = 2 * RATE_LIMIT
+        self.last = time.monotonic()
+
+    def take(self) -> bool:
+        """Spend one line of the allowance (refilled at RATE_LIMIT per second)."""
+        now = time.monotonic()
+        self.allowance = min(2 * RATE_LIMIT, self.allowance + (now - self.last) * RATE_LIMIT) - 1
+        self.last = now
+        return self.allowance >= 0
 
 
-class OperatorServer(socketserver.ThreadingTCPServer):
-    """The TCP transport, served from a daemon thread."""
+class OperatorServer:
+    """The TCP transport: one thread multiplexes every client with a selector.
 
-    daemon_threads = True
-    allow_reuse_address = True
+    No thread per client, so a flood of connections costs the control loop little: a refused
+    client is answered and closed in the same pass.
+    """
 
     def __init__(
         self, target: Controllable, settings: config.Operator, port: int | None = None
@@ -126,41 +121,110 @@ class OperatorServer(socketserver.ThreadingTCPServer):
         self.target = target
         self.token = settings.token
         self.max_connections = settings.max_connections
-        self._active = 0
-        self._count_lock = threading.Lock()
+        self.refused = 0
+        """Clients turned away: too many connections, over-long lines, floods."""
         family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
-        self.address_family = family
+        self.listener = socket.socket(family, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            super().__init__((settings.host, settings.port if port is None else port), _Handler)
+            self.listener.bind((settings.host, settings.port if port is None else port))
         except OSError as exc:
+            self.listener.close()
             raise ConfigError(
                 f"operator.port: cannot listen on {settings.host}:{settings.port}: {exc.strerror}"
             ) from None
-        self._thread = threading.Thread(target=self.serve_forever, name="operator-tcp", daemon=True)
+        self.listener.listen(64)
+        self.listener.setblocking(False)
+        self.server_address = self.listener.getsockname()
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.listener, selectors.EVENT_READ)
+        self.clients: dict[socket.socket, _Client] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="operator-tcp", daemon=True)
 
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
         return f"tcp://{host!s}:{port}"
 
-    def admit(self) -> bool:
-        with self._count_lock:
-            if self._active >= self.max_connections:
-                return False
-            self._active += 1
-            return True
-
-    def release(self) -> None:
-        with self._count_lock:
-            self._active -= 1
-
     def start(self) -> OperatorServer:
         self._thread.start()
         return self
 
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            for key, _ in self.selector.select(timeout=0.1):
+                if key.fileobj is self.listener:
+                    self._accept()
+                else:
+                    self._read(self.clients[key.fileobj])  # type: ignore[index]
+
+    def _accept(self) -> None:
+        try:
+            sock, _ = self.listener.accept()
+        except OSError:
+            return
+        if len(self.clients) >= self.max_connections:
+            self.refused += 1
+            self._say(sock, "ERR too many connections")
+            sock.close()
+            return
+        sock.setblocking(False)
+        self.clients[sock] = _Client(sock, self.token)
+        self.selector.register(sock, selectors.EVENT_READ)
+
+    def _read(self, client: _Client) -> None:
+        try:
+            data = client.sock.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._drop(client)
+            return
+        client.buffer += data
+        while b"\n" in client.buffer:
+            raw, client.buffer = client.buffer.split(b"\n", 1)
+            if len(raw) > MAX_LINE:
+                self._drop(client, f"ERR line longer than {MAX_LINE} bytes")
+                return
+            if not client.take():
+                self._drop(client, "ERR rate limit exceeded")
+                return
+            if not self._say(
+                client.sock, handle_line(self.target, client.session, raw.rstrip(b"\r"))
+            ):
+                self._drop(client)
+                return
+        if len(client.buffer) > MAX_LINE:
+            # The rest of an over-long line cannot be trusted: answer and drop the client.
+            self._drop(client, f"ERR line longer than {MAX_LINE} bytes")
+
+    @staticmethod
+    def _say(sock: socket.socket, reply: str) -> bool:
+        try:
+            sock.sendall((reply + "\n").encode("ascii", "replace"))
+            return True
+        except OSError:
+            return False
+
+    def _drop(self, client: _Client, reply: str | None = None) -> None:
+        if reply is not None:
+            self.refused += 1
+            self._say(client.sock, reply)
+        self.selector.unregister(client.sock)
+        del self.clients[client.sock]
+        client.sock.close()
+
     def close(self) -> None:
-        self.shutdown()
-        self.server_close()
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        for client in list(self.clients.values()):
+            self._drop(client)
+        self.selector.close()
+        self.listener.close()
 
 
 class SerialChannel:

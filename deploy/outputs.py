@@ -9,9 +9,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import queue
+import threading
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import numpy as np
 
@@ -48,14 +50,15 @@ class TraceWriter:
             self.write(row)
 
     def flush(self) -> None:
+        """Hand the rows to the OS: they survive the process (not a power cut: see close)."""
         if not self._file.closed:
             self._file.flush()
-            os.fsync(self._file.fileno())
         self._pending = 0
 
     def close(self) -> None:
         if not self._file.closed:
             self.flush()
+            os.fsync(self._file.fileno())  # once, at the end: never on the control path
             self._file.close()
 
 
@@ -94,3 +97,48 @@ def read_trace(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
         columns = tuple(handle.readline().strip().split(","))
     rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return columns, rows
+
+
+class RowSink(Protocol):
+    def write(self, row: Sequence[float]) -> None: ...
+
+
+class BackgroundWriter:
+    """Hands rows to sinks (trace, telemetry) from a thread: the control loop only enqueues.
+
+    :meth:`drain` waits until every row queued so far is written; an error in a sink is raised
+    there, in the caller's thread.
+    """
+
+    _STOP = object()
+
+    def __init__(self, sinks: Sequence[RowSink]) -> None:
+        self.sinks = list(sinks)
+        self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="outputs", daemon=True)
+        self._thread.start()
+
+    def write(self, row: Sequence[float]) -> None:
+        self._queue.put(row)
+
+    def _work(self) -> None:
+        while True:
+            row = self._queue.get()
+            if row is self._STOP:
+                return
+            if self._error is not None:
+                continue
+            try:
+                for sink in self.sinks:
+                    sink.write(row)  # type: ignore[arg-type]
+            except BaseException as exc:  # re-raised by drain()
+                self._error = exc
+
+    def drain(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(self._STOP)
+            self._thread.join()
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error

@@ -55,6 +55,8 @@ class Axis:
         self.current_limit = 10.0
         self.last_frame = 0.0
         self.watchdog_enabled = True
+        self.disarmed_at: float | None = None
+        """When the axis last disarmed itself (watchdog or Estop) [s]."""
         self.disturbance = 0.0
         """Actuation noise added to the velocity the loop achieves [rev/s] (only while armed)."""
         self._lag_dt = -1.0
@@ -119,6 +121,7 @@ class Axis:
         watchdog = self.params.watchdog_timeout
         if self._armed and self.watchdog_enabled and t - self.last_frame > watchdog:
             self._disarm(AxisError.WATCHDOG_TIMER_EXPIRED)
+            self.disarmed_at = t
         if self._follows_velocity:
             if self._ramped:
                 step = self.params.vel_ramp_rate * dt

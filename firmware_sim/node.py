@@ -169,7 +169,7 @@ class FirmwareNode:
             self.frames_tx += 1
         except can.CanError as exc:
             self.send_errors += 1
-            log.warning("firmware send failed: %s", exc)
+            log.debug("firmware send failed: %s", exc)
 
     def _send_heartbeat(self, axis: Axis) -> None:
         signals = {

@@ -220,10 +220,22 @@ class ControllerSettings(Section):
 
     rate_hz: Real = _field(100.0, "Control rate [Hz]; also the trace's row rate.", ge=1, le=5000)
     stale_periods: StrictInt = _field(
-        5, "Encoder data older than this many periods stops the robot.", ge=1, le=1000
+        8, "Encoder data older than this many periods stops the robot.", ge=1, le=1000
     )
     heartbeat_timeout: Real = _field(
-        0.35, "A drive silent for longer is treated as lost [s].", gt=0, le=10
+        0.55, "A drive with no heartbeat for longer is treated as lost [s].", gt=0, le=10
+    )
+    realtime_priority: StrictInt | None = _field(
+        None,
+        "SCHED_FIFO priority of real-time runs (needs root or RLIMIT_RTPRIO); absent: normal.",
+        ge=1,
+        le=99,
+    )
+    fault_confirmations: StrictInt = _field(
+        2,
+        "Consecutive heartbeats that must report a drive fault before the robot stops.",
+        ge=1,
+        le=10,
     )
     startup_timeout: Real = _field(
         2.0, "How long start-up waits for all four heartbeats [s].", gt=0, le=60
@@ -323,6 +335,50 @@ class Operator(Section):
         return self
 
 
+Probability = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=1.0)]
+
+
+class Burst(Section):
+    """Total loss for ``length`` seconds every ``every`` seconds."""
+
+    every: Real = _field(description="Period of the bursts [s].", gt=0)
+    length: Real = _field(description="Length of each burst [s].", ge=0)
+
+    @model_validator(mode="after")
+    def _shorter(self) -> Burst:
+        if self.length >= self.every:
+            raise ValueError(f"length {self.length} must be below every {self.every}")
+        return self
+
+
+class Faults(Section):
+    """Fault injection on the bus and on the nodes; times [s] on the run clock (with start-up)."""
+
+    seed: StrictInt = _field(0, "Seed of every random fault.", ge=0)
+    drop_rate: Probability = _field(0.0, "Each frame lost with this probability.")
+    burst: Burst | None = _field(None, "Periodic total loss.")
+    delay: Real = _field(0.0, "Latency added to every frame [s].", ge=0, le=1.0)
+    duplicate_rate: Probability = _field(0.0, "Each frame sent twice with this probability.")
+    reorder_rate: Probability = _field(
+        0.0, "Each frame swapped with the next with this probability."
+    )
+    corrupt_rate: Probability = _field(
+        0.0,
+        "A random byte flipped with this probability (CAN's CRC would catch it; a bad driver not).",
+    )
+    send_error_rate: Probability = _field(
+        0.0, "A send raises CanOperationError with this probability."
+    )
+    bus_off_at: Real | None = _field(None, "From this time every send raises (bus-off) [s].", ge=0)
+    firmware_stop_at: Real | None = _field(
+        None, "The motor-driver simulator stops answering [s].", ge=0
+    )
+    controller_stop_at: Real | None = _field(None, "The controller stops sending [s].", ge=0)
+    direction: Literal["both", "to_drives", "to_host"] = _field(
+        "both", "Which frames the bus faults hit: host -> drives, drives -> host, or both."
+    )
+
+
 class Scenario(Section):
     """A complete scenario: robot, initial state, references, gains, mode schedule, noise."""
 
@@ -340,6 +396,7 @@ class Scenario(Section):
     drive: Drive = _field(Drive(), "The motor drives and their simulation.")
     bus: Bus = _field(Bus(), "The CAN interface.")
     operator: Operator = _field(Operator(), "The operator command channel.")
+    faults: Faults | None = _field(None, "Fault injection; absent means none.")
 
     @model_validator(mode="after")
     def _times_within_run(self) -> Scenario:

@@ -28,6 +28,8 @@ SECTIONS = (
     ("drive", config.Drive),
     ("bus", config.Bus),
     ("operator", config.Operator),
+    ("faults", config.Faults),
+    ("faults.burst", config.Burst),
 )
 
 

@@ -92,7 +92,7 @@ def test_check_prints_the_resolved_configuration(capsys):
     assert main(["check", str(CONFIG / "line.yaml")]) == 0
     resolved = json.loads(capsys.readouterr().out)
     assert resolved["supervisor"]["min_sagittal_speed"] == 0.2
-    assert resolved["controller"]["stale_periods"] == 5
+    assert resolved["controller"]["stale_periods"] == 8
 
 
 def test_schema_is_json_schema(capsys):

@@ -1,0 +1,163 @@
+"""Fault injection on python-can's virtual bus, and what the stack does under it."""
+
+import can
+import numpy as np
+import pytest
+
+from deploy.buses import open_bus, unique_channel
+from deploy.faults import FaultyBus
+from deploy.launcher import InProcessRun
+from mecanum import config
+from tests.conftest import scenario_data
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def pair(**faults):
+    channel = unique_channel("faults")
+    clock = Clock()
+    sender = FaultyBus(open_bus("virtual", channel), config.Faults(seed=1, **faults), clock)
+    receiver = open_bus("virtual", channel)
+    return sender, receiver, clock
+
+
+def frame(i):
+    return can.Message(arbitration_id=0x029, data=bytes([i % 256] * 8), is_extended_id=False)
+
+
+def drain(bus):
+    frames = []
+    while (message := bus.recv(timeout=0.0)) is not None:
+        frames.append(message)
+    return frames
+
+
+@pytest.fixture
+def buses(request):
+    made = []
+
+    def make(**faults):
+        made.append(pair(**faults))
+        return made[-1]
+
+    yield make
+    for sender, receiver, _ in made:
+        sender.shutdown()
+        receiver.shutdown()
+
+
+def test_drop_rate_is_what_was_asked(buses):
+    sender, receiver, _ = buses(drop_rate=0.2)
+    for i in range(5000):
+        sender.send(frame(i))
+    received = len(drain(receiver))
+    assert received + sender.counts["dropped"] == 5000
+    assert 0.18 < sender.counts["dropped"] / 5000 < 0.22
+
+
+def test_burst_loses_everything_inside_its_window(buses):
+    sender, receiver, clock = buses(burst={"every": 1.0, "length": 0.25})
+    delivered_at = []
+    for k in range(400):
+        clock.t = k * 0.01
+        sender.send(frame(k))
+        if drain(receiver):
+            delivered_at.append(clock.t)
+    phases = np.array(delivered_at) % 1.0
+    assert len(delivered_at) == 300 and phases.min() >= 0.25 - 1e-9
+
+
+def test_delay_holds_a_frame_until_its_time(buses):
+    sender, receiver, clock = buses(delay=0.004)
+    sender.send(frame(1))
+    assert drain(receiver) == []
+    clock.t = 0.003
+    assert sender.recv(timeout=0.0) is None and drain(receiver) == []
+    clock.t = 0.004
+    sender.recv(timeout=0.0)
+    assert len(drain(receiver)) == 1
+
+
+def test_duplicates_reorders_and_corruption(buses):
+    sender, receiver, _ = buses(duplicate_rate=1.0)
+    sender.send(frame(7))
+    assert [bytes(m.data) for m in drain(receiver)] == [bytes([7] * 8)] * 2
+    sender, receiver, _ = buses(reorder_rate=1.0)
+    sender.send(frame(1))
+    sender.send(frame(2))
+    assert [m.data[0] for m in drain(receiver)] == [2, 1]
+    sender, receiver, _ = buses(corrupt_rate=1.0)
+    sender.send(frame(0))
+    (received,) = drain(receiver)
+    assert sum(b != 0 for b in received.data) == 1
+
+
+def test_send_errors_and_bus_off_raise_like_python_can(buses):
+    sender, _, clock = buses(send_error_rate=1.0)
+    with pytest.raises(can.CanOperationError):
+        sender.send(frame(0))
+    sender, _, clock = buses(bus_off_at=1.0)
+    sender.send(frame(0))
+    clock.t = 1.0
+    with pytest.raises(can.CanOperationError, match="bus-off"):
+        sender.send(frame(0))
+
+
+def hil(faults, duration=20.0, **extra):
+    data = scenario_data(
+        duration=duration,
+        settle_time=10.0,
+        sigma={"initial": 0, "switches": [[8.0, 1], [14.0, 0]]},
+        **extra,
+    )
+    data["faults"] = {"seed": 3, **faults}
+    run = InProcessRun(config.validate(data), None, noise=False, operator=False)
+    return run, run.run()
+
+
+def test_tracking_holds_at_ten_percent_loss():
+    _, nominal = hil({})
+    _, lossy = hil({"drop_rate": 0.1})
+    assert lossy["stop_reason"] is None and lossy["duration"] >= 19.98
+    assert lossy["rms_position_error"] < 1.5 * nominal["rms_position_error"] + 1e-3
+    assert lossy["faults"]["bus"]["to_host"]["dropped"] > 0
+
+
+def test_silent_firmware_stops_the_robot_within_the_staleness_bound():
+    run, summary = hil({"firmware_stop_at": 12.0})
+    scenario = run.scenario
+    bound_ms = 1000 * scenario.controller.stale_periods * scenario.period
+    assert "stale encoder data" in summary["stop_reason"]
+    assert 0 < summary["faults"]["stop_after_firmware_ms"] <= bound_ms + 1000 * scenario.period
+
+
+def test_silent_controller_is_stopped_by_the_drive_watchdogs():
+    run, summary = hil({"controller_stop_at": 12.0})
+    figures = summary["faults"]
+    timeout_ms = 1000 * run.scenario.drive.watchdog_timeout
+    assert (
+        timeout_ms
+        <= figures["disarm_after_last_command_ms"]
+        <= timeout_ms + 1000 * run.scenario.period + 2.0
+    )
+    assert figures["wheels_stopped_at"] is not None
+    assert max(abs(w) for w in run.firmware.wheel_speeds()) < 0.1
+
+
+def test_corrupted_frames_are_counted_and_ignored():
+    _, summary = hil({"corrupt_rate": 0.02})
+    assert summary["stop_reason"] is None
+    assert summary["bad_frames"].get("implausible", 0) > 0
+
+
+def test_rare_send_errors_are_retried_and_bus_off_stops_the_robot():
+    _, summary = hil({"send_error_rate": 0.01})
+    assert summary["stop_reason"] is None and summary["send_retries"] > 0
+    _, summary = hil({"bus_off_at": 10.0})
+    assert summary["stop_reason"].startswith("bus send failed 3 times")

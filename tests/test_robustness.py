@@ -1,0 +1,253 @@
+"""The operator channel under abuse; SIGTERM and exceptions leave complete outputs."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+import yaml
+
+from deploy.launcher import InProcessRun
+from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
+from deploy.outputs import RunDirectory, read_trace
+from deploy.telemetry import rerun_executable
+from mecanum import config
+from mecanum.protocol import AxisState, Codec, Command
+from tests.conftest import ROOT, scenario_data
+
+
+class Target:
+    def __init__(self):
+        self.modes = []
+        self.paused = False
+
+    def request_mode(self, sigma):
+        self.modes.append(sigma)
+
+    def pause(self):
+        self.paused = True
+
+    def resume(self):
+        self.paused = False
+
+    def status(self):
+        return {"modes": self.modes}
+
+
+@pytest.mark.parametrize(
+    ("raw", "reply"),
+    [
+        (b"MODE DEXTEROUS", "OK mode DEXTEROUS requested"),
+        (b"mode energy_saving", "OK mode ENERGY_SAVING requested"),
+        (b"MODE SIDEWAYS", "ERR usage: MODE DEXTEROUS|ENERGY_SAVING"),
+        (b"\xff\xfe\x00garbage", "ERR not an ASCII line"),
+        (b"STATUS\x07", "ERR control characters in line"),
+        (b"x" * 300, "ERR line longer than 256 bytes"),
+        (b"   ", "ERR empty line"),
+        (b"REBOOT", "ERR unknown command REBOOT"),
+    ],
+)
+def test_line_protocol(raw, reply):
+    target = Target()
+    assert handle_line(target, Session(None), raw) == reply
+    assert target.modes == (
+        [1]
+        if reply.endswith("DEXTEROUS requested")
+        else [0]
+        if "ENERGY" in reply and reply.startswith("OK")
+        else []
+    )
+
+
+def test_token_is_required_before_any_command():
+    target, session = Target(), Session("s3cret-token")
+    assert handle_line(target, session, b"MODE DEXTEROUS") == "ERR AUTH <token> required first"
+    assert handle_line(target, session, b"AUTH wrong-token") == "ERR bad token"
+    assert target.modes == []
+    assert handle_line(target, session, b"AUTH s3cret-token") == "OK authenticated"
+    assert handle_line(target, session, b"MODE DEXTEROUS").startswith("OK")
+
+
+def lines(sock, count=1):
+    stream = sock.makefile("rb")
+    return [stream.readline().decode().strip() for _ in range(count)]
+
+
+def test_tcp_server_drops_over_long_lines_and_limits_connections():
+    settings = config.Operator(port=0, max_connections=2, token="s3cret-token")
+    server = OperatorServer(Target(), settings).start()
+    try:
+        host, port = server.server_address[:2]
+        with socket.create_connection((host, port), timeout=5) as sock:
+            sock.sendall(b"A" * 400 + b"\n")
+            assert lines(sock) == ["ERR line longer than 256 bytes"]
+            assert sock.recv(10) == b""  # dropped
+        keep = [socket.create_connection((host, port), timeout=5) for _ in range(2)]
+        try:
+            for sock in keep:
+                sock.sendall(b"AUTH s3cret-token\n")
+                assert lines(sock) == ["OK authenticated"]
+            with socket.create_connection((host, port), timeout=5) as third:
+                assert lines(third) == ["ERR too many connections"]
+        finally:
+            for sock in keep:
+                sock.close()
+        assert send_command(server.url, "STATUS", token="s3cret-token").startswith("OK ")
+        with socket.create_connection((host, port), timeout=5) as flood:
+            flood.sendall(b"AUTH s3cret-token\n" + b"STATUS\n" * 400)
+            replies = flood.makefile("rb").read().decode().splitlines()
+        assert replies[-1] == "ERR rate limit exceeded" and len(replies) < 400
+    finally:
+        server.close()
+
+
+def test_serial_transport_over_a_pty():
+    import tty
+
+    main_fd, sub_fd = os.openpty()
+    tty.setraw(sub_fd)
+    target = Target()
+    channel = SerialChannel(target, os.ttyname(sub_fd), None).start()
+    try:
+        os.write(main_fd, b"MODE ENERGY_SAVING\n")
+        reply = b""
+        deadline = time.monotonic() + 5
+        while not reply.endswith(b"\n") and time.monotonic() < deadline:
+            reply += os.read(main_fd, 100)
+        assert reply.strip() == b"OK mode ENERGY_SAVING requested"
+        assert target.modes == [0]
+    finally:
+        channel.close()
+        os.close(main_fd)
+        os.close(sub_fd)
+
+
+def start_run(tmp_path, duration, extra=(), **sections):
+    data = scenario_data(
+        duration=duration,
+        settle_time=1.0,
+        sigma={"initial": 0, "switches": [[3.0, 1]]},
+        operator={"port": 0},
+        **sections,
+    )
+    path = tmp_path / "rt.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "run", str(path), "--out", str(out), "--realtime", *extra],
+        cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    url = None
+    deadline = time.monotonic() + 30
+    while url is None and time.monotonic() < deadline:
+        line = process.stderr.readline()
+        if line.startswith("operator channel on "):
+            url = line.split()[-1]
+    assert url is not None, "the run did not announce its operator channel"
+    threading.Thread(target=process.stderr.read, daemon=True).start()
+    return process, out, url
+
+
+def test_flood_of_lines_and_connections_does_not_slow_the_loop(tmp_path):
+    # A flood generator on the same two cores: the run takes SCHED_FIFO, as on a robot.
+    process, out, url = start_run(tmp_path, duration=8.0, controller={"realtime_priority": 20})
+    host, port = url.removeprefix("tcp://").rsplit(":", 1)
+    sent = []
+
+    def flood():
+        lines_sent = 0
+        try:
+            with socket.create_connection((host, int(port)), timeout=5) as sock:
+                for _ in range(100):
+                    sock.sendall(b"STATUS\n")
+                    lines_sent += 1
+                time.sleep(1.0)  # hold the connection: 100 clients at once
+        except OSError:
+            lines_sent = 100  # refused or cut off: the rest could not be sent, which is the point
+        sent.append(lines_sent)
+
+    time.sleep(1.0)
+    workers = [threading.Thread(target=flood) for _ in range(100)]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(timeout=30)
+    assert sum(sent) == 10_000
+    process.wait(timeout=60)
+    summary = json.loads((out / "summary.json").read_text())
+    if not summary["realtime_priority"]:
+        pytest.skip("SCHED_FIFO is not permitted here (needs root or RLIMIT_RTPRIO)")
+    assert summary["stop_reason"] is None
+    assert summary["operator_refused"] > 0
+    assert summary["deadline_misses"] == 0, summary.get("jitter_ms")
+
+
+def test_sigterm_mid_run_leaves_complete_outputs(tmp_path):
+    process, out, _ = start_run(tmp_path, duration=30.0)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        trace = out / "trace.csv"
+        if trace.exists() and trace.stat().st_size > 20_000:
+            break
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=30) == 130
+    check_complete_outputs(out, "interrupted by SIGTERM")
+
+
+def check_complete_outputs(out, stop_reason):
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == stop_reason or summary["stop_reason"].startswith(stop_reason)
+    text = (out / "trace.csv").read_text()
+    assert text.endswith("\n")
+    columns, rows = read_trace(out / "trace.csv")
+    assert len(rows) > 50 and rows.shape[1] == len(columns) and np.all(np.isfinite(rows))
+    codec = Codec()
+    frames = [codec.decode(m) for m in can.LogReader(out / "can.log")]
+    assert len(frames) > 400
+    subprocess.run(
+        [rerun_executable(), "rrd", "verify", str(out / "run.rrd")], check=True, capture_output=True
+    )
+
+
+def test_an_exception_in_a_node_stops_the_wheels_and_keeps_the_outputs(tmp_path):
+    scenario = config.validate(
+        scenario_data(duration=10.0, settle_time=1.0, sigma={"initial": 0, "switches": []})
+    )
+    out = RunDirectory(tmp_path / "out")
+    out.begin()
+    run = InProcessRun(scenario, out, noise=False, operator=False)
+    law = run.controller.law
+    calls = {"n": 0}
+    original = law.control
+
+    def failing(*args):
+        calls["n"] += 1
+        if calls["n"] > 300:
+            raise RuntimeError("a bug in the law")
+        return original(*args)
+
+    law.control = failing
+    with pytest.raises(RuntimeError, match="a bug in the law"):
+        run.run()
+    check_complete_outputs(out.path, "error: a bug in the law")
+    # The last frames the host sent: zero velocity, then IDLE, to every drive.
+    codec = Codec()
+    last = {}
+    for message in can.LogReader(out.path / "can.log"):
+        frame = codec.decode(message)
+        if not message.is_rx:
+            last.setdefault(frame.node, []).append(frame)
+    for frames in last.values():
+        velocity, state = frames[-2], frames[-1]
+        assert velocity.command is Command.SET_INPUT_VEL and velocity.signals["Input_Vel"] == 0.0
+        assert state.command is Command.SET_AXIS_STATE
+        assert state.signals["Axis_Requested_State"] == AxisState.IDLE
+    assert len(last) == 4
