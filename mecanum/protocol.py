@@ -10,9 +10,10 @@ import contextlib
 import math
 import struct
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from pathlib import Path
+from typing import NamedTuple
 
 import can
 import cantools
@@ -187,17 +188,20 @@ class _Layout:
 
 
 FLOAT32_MAX = 3.4028234663852886e38
+_INFINITIES = (math.inf, -math.inf)
 
 
-@dataclass(frozen=True)
-class Frame:
-    """A decoded CAN Simple frame."""
+class Frame(NamedTuple):
+    """A decoded CAN Simple frame (a named tuple: cheap to make, thousands a second)."""
 
     node: int
     command: Command
-    signals: Mapping[str, float] = field(default_factory=dict)
+    signals: Mapping[str, float] = {}  # shared but never mutated: decode makes a new dict
     remote: bool = False
     timestamp: float = 0.0
+
+
+_COMMANDS = {int(c): c for c in Command}
 
 
 class Codec:
@@ -233,7 +237,7 @@ class Codec:
     ) -> can.Message:
         """A data frame; raises ProtocolError on a missing, non-finite or out-of-range signal."""
         spec = self._messages[command]
-        values = dict(signals or {})
+        values = signals or {}
         for name, value in values.items():
             if not math.isfinite(value):
                 raise ProtocolError(f"{spec.name}.{name} = {value}: not finite", "non_finite")
@@ -270,13 +274,10 @@ class Codec:
             raise ProtocolError(
                 f"frame 0x{can_id:08X}: 29-bit ID, CAN Simple uses 11-bit", "extended_id"
             )
-        node, cmd = split_id(can_id)
-        try:
-            command = Command(cmd)
-        except ValueError:
-            raise ProtocolError(
-                f"frame 0x{can_id:03X}: unknown command 0x{cmd:02X}", "unknown_id"
-            ) from None
+        node, cmd = can_id >> CMD_BITS, can_id & CMD_MASK
+        command = _COMMANDS.get(cmd)
+        if command is None:
+            raise ProtocolError(f"frame 0x{can_id:03X}: unknown command 0x{cmd:02X}", "unknown_id")
         spec = self._messages[command]
         if message.is_remote_frame:
             return Frame(node, command, remote=True, timestamp=message.timestamp)
@@ -292,7 +293,7 @@ class Codec:
         else:
             signals = spec.decode(data, decode_choices=False, scaling=True)  # type: ignore[assignment]
         for name, value in signals.items():
-            if not math.isfinite(value):  # type: ignore[arg-type]
+            if value != value or value in _INFINITIES:  # not math.isfinite, without a call
                 raise ProtocolError(
                     f"frame 0x{can_id:03X} ({spec.name}): {name} = {value}", "non_finite"
                 )

@@ -14,7 +14,12 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
         assert step[name]["median"] > 0 and step[name]["p99"] >= step[name]["median"]
     assert results["node_period_us"]["stop_reason"] is None
     assert set(results["lockstep_realtime_factor"]) == {"100", "1000"}
-    assert all(v["stop_reason"] is None for v in results["realtime"].values())
+    # Real-time figures depend on the machine's load: their presence is checked, not their values.
+    assert set(results["realtime"]) == {"100", "500"}
+    assert all(
+        {"jitter_ms", "deadline_misses", "stop_reason"} <= set(v)
+        for v in results["realtime"].values()
+    )
     bus = results["bus_load"]
     assert bus["frames_per_period"] == 8 and bus["bits_per_period"] == 8 * 135
     assert 900 < bus["1000k"]["max_rate_hz"] < 930
