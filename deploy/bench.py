@@ -181,16 +181,18 @@ def bench_lockstep(
 
 
 def bench_realtime(
-    scenario: config.Scenario, rates: list[float], duration: float
+    scenario: config.Scenario, rates: list[float], duration: float, priority: int | None = None
 ) -> dict[str, Any]:
     results = {}
     for rate in rates:
-        run = InProcessRun(_at_rate(scenario, rate, duration), None, noise=False, operator=False)
+        at_rate = _at_rate(scenario, rate, duration)
+        run = InProcessRun(at_rate, None, noise=False, operator=False, realtime_priority=priority)
         summary = run.run(realtime=True)
         results[f"{rate:g}"] = {
             "jitter_ms": summary.get("jitter_ms"),
             "deadline_misses": summary["deadline_misses"],
             "stop_reason": summary["stop_reason"],
+            "realtime_priority": summary["realtime_priority"],
         }
     return results
 
@@ -215,7 +217,10 @@ def machine_load() -> dict[str, Any]:
 
 
 def run_bench(
-    scenario: config.Scenario, quick: bool, progress: Callable[[str], None] | None = None
+    scenario: config.Scenario,
+    quick: bool,
+    progress: Callable[[str], None] | None = None,
+    realtime_priority: int | None = None,
 ) -> dict[str, Any]:
     def say(text: str) -> None:
         if progress is not None:
@@ -233,9 +238,8 @@ def run_bench(
         5.0 if quick else 60.0,
     )
     say("real time")
-    results["realtime"] = bench_realtime(
-        scenario, [100.0, 500.0] if quick else [100.0, 500.0, 1000.0], 2.0 if quick else 20.0
-    )
+    rates = [100.0, 500.0] if quick else [100.0, 500.0, 1000.0]
+    results["realtime"] = bench_realtime(scenario, rates, 2.0 if quick else 20.0, realtime_priority)
     results["bus_load"] = bus_budget(scenario, [100.0, 200.0, 500.0, 1000.0])
     results["machine_after"] = machine_load()
     return results

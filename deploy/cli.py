@@ -208,7 +208,7 @@ def _bench(args: argparse.Namespace) -> int:
             update(done["stages"])
             done["stages"] += 1
 
-        results = run_bench(scenario, args.quick, stage)
+        results = run_bench(scenario, args.quick, stage, args.realtime_priority)
     print(format_table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
@@ -340,6 +340,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")
     bench.add_argument("--json", help="also write the figures to this file")
     bench.add_argument("--quick", action="store_true", help="a reduced run (under 20 s)")
+    bench.add_argument(
+        "--realtime-priority",
+        type=int,
+        metavar="N",
+        help="SCHED_FIFO priority of the real-time runs",
+    )
     bench.set_defaults(handler=_bench)
 
     check = commands.add_parser("check", help="validate a scenario and print it resolved")

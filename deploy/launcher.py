@@ -7,6 +7,7 @@ each node is paced by ``time.monotonic()``; the node code is the same in both.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import os
@@ -45,20 +46,30 @@ REALTIME_SWITCH_INTERVAL = 0.0005
 """GIL switch interval during real-time runs [s]."""
 
 
-def use_realtime_priority(priority: int | None) -> bool:
+SchedulerState = tuple[int, int]
+
+
+def use_realtime_priority(priority: int | None) -> SchedulerState | None:
     """Put the calling thread (and the threads it starts later) under SCHED_FIFO.
 
     Threads inherit the policy of their creator, so calling this before a run starts its threads
     keeps a busy lower-priority process from descheduling whichever thread holds the GIL.
+    Returns the previous (policy, priority) for :func:`restore_priority`, or None if not applied.
     """
     if priority is None or not hasattr(os, "sched_setscheduler"):
-        return False
+        return None
+    previous = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError) as exc:
         log.warning("controller.realtime_priority %d not applied: %s", priority, exc)
-        return False
-    return True
+        return None
+    return previous
+
+
+def restore_priority(previous: SchedulerState | None) -> None:
+    if previous is not None:
+        os.sched_setscheduler(0, previous[0], os.sched_param(previous[1]))
 
 
 class Terminated(KeyboardInterrupt):
@@ -104,13 +115,19 @@ class LoopTiming:
 
 
 def paced_loop(
-    period: float, start: float, step: Callable[[float], bool], timing: LoopTiming | None = None
+    period: float,
+    start: float,
+    step: Callable[[float], bool],
+    timing: LoopTiming | None = None,
+    collect_every: float | None = None,
 ) -> int:
     """Call ``step(t)`` every ``period`` [s] from monotonic ``start`` until it returns False.
 
     Deadlines are absolute (no drift); a step that ends after the next deadline is a miss.
+    With ``collect_every`` [s], young garbage is collected that often, in a period's slack.
     Returns the number of steps.
     """
+    gc_every = max(1, round(collect_every / period)) if collect_every else 0
     k = 0
     while True:
         deadline = start + k * period
@@ -122,9 +139,31 @@ def paced_loop(
             timing.jitter.append(now - deadline)
         if not step(now - start):
             return k + 1
-        if timing is not None and time.monotonic() > deadline + period:
+        finished = time.monotonic()
+        if timing is not None and finished > deadline + period:
             timing.deadline_misses += 1
+        if gc_every and k % gc_every == 0 and deadline + period - finished > 0.5 * period:
+            gc.collect(1)  # the young generations, in the slack of a period
         k += 1
+
+
+@contextmanager
+def quiet_collector() -> Iterator[None]:
+    """No automatic garbage collection inside a real-time loop (a full pass takes milliseconds).
+
+    What exists is frozen out of the collector; the loop collects young generations itself when
+    a period has slack (see :func:`paced_loop`); a full collection runs at the end.
+    """
+    was_enabled = gc.isenabled()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+        gc.collect()
 
 
 class InProcessRun:
@@ -143,7 +182,8 @@ class InProcessRun:
     ) -> None:
         from deploy.operator import start_channels
 
-        self.realtime_priority = use_realtime_priority(realtime_priority)
+        self._previous_scheduler = use_realtime_priority(realtime_priority)
+        self.realtime_priority = self._previous_scheduler is not None
         self.scenario = scenario
         self.out = out
         self.channel = channel or unique_channel()
@@ -294,7 +334,8 @@ class InProcessRun:
         )
         worker.start()
         try:
-            paced_loop(self.scenario.period, start, controller_step, self.timing)
+            with quiet_collector():
+                paced_loop(self.scenario.period, start, controller_step, self.timing, 1.0)
         finally:
             stop.set()
             worker.join(timeout=1.0)
@@ -356,6 +397,7 @@ class InProcessRun:
 
         close_channels(self.channels)
         self.writer.drain()
+        restore_priority(self._previous_scheduler)
         if self.trace is not None:
             self.trace.close()
         if self.bus_log is not None:

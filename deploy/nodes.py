@@ -21,6 +21,7 @@ from deploy.launcher import (
     LoopTiming,
     Terminated,
     paced_loop,
+    quiet_collector,
     termination_as_interrupt,
     use_realtime_priority,
 )
@@ -81,8 +82,8 @@ def run_controller(
         return node.state is not NodeState.STOPPED and node.tau < scenario.duration - 1e-9
 
     try:
-        with termination_as_interrupt():
-            paced_loop(scenario.period, start, step, timing)
+        with termination_as_interrupt(), quiet_collector():
+            paced_loop(scenario.period, start, step, timing, 1.0)
     except KeyboardInterrupt as exc:
         interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
         node.safe_stop(f"interrupted by {interrupted}", clock["t"])
