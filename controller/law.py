@@ -122,7 +122,10 @@ class UnifiedLaw:
         y2_ref: Sequence[Sequence[float]],
     ) -> list[float]:
         """v_sigma of eq. (v). ``y1_ref[k]`` = (y_d, y_d', ..., y_d^(r)) of y1's component k."""
-        function = self._virtual[check_sigma(sigma)]
+        # A plain int 0 or 1 is found at once; anything else goes through check_sigma's verdict.
+        function = self._virtual.get(sigma) if type(sigma) is int else None
+        if function is None:
+            function = self._virtual[check_sigma(sigma)]
         return function(self.model.output_derivatives(x), y1_ref, y2_ref)  # type: ignore[operator, no-any-return]
 
     def control(
@@ -133,8 +136,4 @@ class UnifiedLaw:
         y2_ref: Sequence[Sequence[float]],
     ) -> list[float]:
         """u = A_sigma(x)^-1 (-b_sigma(x) + v_sigma) (eq. control). sigma must be 0 or 1."""
-        function = self._virtual.get(sigma) if type(sigma) is int else None
-        if function is None:
-            function = self._virtual[check_sigma(sigma)]
-        v = function(self.model.output_derivatives(x), y1_ref, y2_ref)  # type: ignore[operator]
-        return self.model.invert(x, sigma, v)
+        return self.model.invert(x, sigma, self.virtual_input(x, sigma, y1_ref, y2_ref))

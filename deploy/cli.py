@@ -191,9 +191,14 @@ def _faults(args: argparse.Namespace) -> int:
     scenario = config.load(args.config)
     rows = fault_table(scenario, args.seed)
     print(format_fault_table(rows))
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    _write_json(args.json, rows)
     return 0
+
+
+def _write_json(path: str | None, data: object) -> None:
+    """The --json file of a command, when one was asked for."""
+    if path:
+        Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -210,8 +215,7 @@ def _bench(args: argparse.Namespace) -> int:
 
         results = run_bench(scenario, args.quick, stage, args.realtime_priority)
     print(format_table(results))
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    _write_json(args.json, results)
     return 0
 
 
