@@ -54,15 +54,18 @@ def _simulate(args: argparse.Namespace) -> int:
     result.summary["scenario"] = str(args.config)
     out.write_summary(result.summary)
     s = result.summary
+    dexterous = s["energy_dexterous_only"]
     print(
         f"{args.controller}: rms position error {s['rms_position_error'] * 1000:.2f} mm after "
         f"{scenario.settle_time:g} s, peak wheel speed {s['peak_wheel_speed']:.1f} rad/s, "
         f"max v2 jump {s['max_v2_jump']:.3f} m/s, energy {s['energy']:.0f} J "
-        f"(dexterous only {s['energy_dexterous_only']:.0f} J)"
+        f"(dexterous only {'n/a' if dexterous is None else f'{dexterous:.0f}'} J)"
     )
     print(f"outputs in {out.path}/: trace.csv summary.json figure.png run.rrd")
+    if s["stop_reason"]:
+        print(f"stopped: {s['stop_reason']}")
     _hold_viewer(telemetry)
-    return 0
+    return 0 if s["stop_reason"] is None else 1
 
 
 def _hold_viewer(telemetry: object) -> None:

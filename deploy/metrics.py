@@ -63,6 +63,8 @@ def summarize(
     pose_suffix: str = "",
 ) -> dict[str, Any]:
     """The summary keys common to ``simulate`` and ``run``."""
+    if trace.size == 0:
+        return {"duration": 0.0, "switches": [e.as_dict() for e in events], "energy": 0.0}
     t = _col(trace, "t", columns)
     settled = t >= scenario.settle_time
     errors = position_errors(trace, columns, pose_suffix)[settled]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -22,6 +22,7 @@ from controller.supervisor import Decision, ModeController, SwitchEvent, Target
 from controller.trajectories import Reference, Sample, SigmaSchedule
 from deploy.metrics import TRACE_COLUMNS, summarize
 from mecanum import config
+from mecanum.errors import SingularityError
 from mecanum.kinematics import inverse
 from mecanum.noise import OrnsteinUhlenbeck
 
@@ -162,6 +163,14 @@ class SimulationResult:
         return self.trace[:, TRACE_COLUMNS.index(name)]
 
 
+class Integration(NamedTuple):
+    """The closed loop's trace (rows x TRACE_COLUMNS), its switch events, and why it ended early."""
+
+    trace: np.ndarray
+    events: list[SwitchEvent]
+    stop_reason: str | None
+
+
 def integrate(
     scenario: config.Scenario,
     controller: str = "unified",
@@ -169,7 +178,7 @@ def integrate(
     hold_sigma: int | None = None,
     progress: Callable[[float], None] | None = None,
     model: ModelForm | None = None,
-) -> tuple[np.ndarray, list[SwitchEvent]]:
+) -> Integration:
     """Run the closed loop; ``hold_sigma`` overrides the schedule with a constant request.
 
     ``model`` replaces the closed-form Mecanum model, as plant and in the law (unified only).
@@ -187,25 +196,33 @@ def integrate(
     x = list(scenario.initial_state.as_tuple())
     rows = np.empty((steps + 1, len(TRACE_COLUMNS)))
     zero = np.zeros(3)
+    recorded = 0
+    stop_reason = None
     for k in range(steps + 1):
         t = k * period
-        sample = reference(t)
-        requested = schedule(t) if hold_sigma is None else hold_sigma
-        decision = loop.decide(t, x, requested, sample)
-        x = loop.prepare(t, x, decision, sample)
-        u = loop.inputs(x, decision, sample)
-        n = zero if noise_source is None else noise_source.value
-        theta_ref = decision.orientation(sample)[0]
-        wheels = inverse(geometry, x[3], x[4], u[2] + n[2])
-        rows[k] = (
-            t, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref,
-            *x, u[0] + n[0], u[1] + n[1], u[2] + n[2], *wheels,
-        )  # fmt: skip
-        if k == steps:
+        try:
+            sample = reference(t)
+            requested = schedule(t) if hold_sigma is None else hold_sigma
+            decision = loop.decide(t, x, requested, sample)
+            x = loop.prepare(t, x, decision, sample)
+            u = loop.inputs(x, decision, sample)
+            n = zero if noise_source is None else noise_source.value
+            theta_ref = decision.orientation(sample)[0]
+            wheels = inverse(geometry, x[3], x[4], u[2] + n[2])
+            rows[k] = (
+                t, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref,
+                *x, u[0] + n[0], u[1] + n[1], u[2] + n[2], *wheels,
+            )  # fmt: skip
+            recorded = k + 1
+            if k == steps:
+                break
+            solution = solve_ivp(
+                loop.rhs(decision, n), (t, t + period), x, method="DOP853", rtol=RTOL, atol=ATOL
+            )
+        except SingularityError as exc:
+            # A controller that meets its singularity (the naive baseline can) ends the run.
+            stop_reason = f"{exc} (t = {t:.2f} s)"
             break
-        solution = solve_ivp(
-            loop.rhs(decision, n), (t, t + period), x, method="DOP853", rtol=RTOL, atol=ATOL
-        )
         if not solution.success:
             raise RuntimeError(f"integration failed at t = {t:.3f} s: {solution.message}")
         x = solution.y[:, -1].tolist()
@@ -213,7 +230,7 @@ def integrate(
             noise_source.step()
         if progress is not None:
             progress(t + period)
-    return rows, list(loop.events)
+    return Integration(rows[:recorded], list(loop.events), stop_reason)
 
 
 def simulate(
@@ -223,9 +240,11 @@ def simulate(
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """The scenario, and the same scenario held in dexterous mode for the energy comparison."""
-    trace, events = integrate(scenario, controller, noise, progress=progress)
-    reference_trace, _ = integrate(scenario, controller, noise, hold_sigma=1)
-    summary = summarize(scenario, trace, events, reference_trace)
+    trace, events, stop_reason = integrate(scenario, controller, noise, progress=progress)
+    held = integrate(scenario, controller, noise, hold_sigma=1)
+    summary = summarize(scenario, trace, events, held.trace if held.stop_reason is None else None)
     summary["controller"] = controller
     summary["noise"] = bool(noise and scenario.noise is not None)
+    summary["stop_reason"] = stop_reason
+    summary.setdefault("energy_dexterous_only", None)
     return SimulationResult(trace, summary, events)

@@ -50,7 +50,7 @@ def check_position_error_is_analytic(scenario, trace):
 @pytest.fixture(scope="module")
 def switching_run():
     scenario = config.validate(scenario_data())
-    trace, events = integrate(scenario, noise=False)
+    trace, events, _ = integrate(scenario, noise=False)
     return scenario, trace, events
 
 
@@ -85,7 +85,7 @@ def test_position_error_with_drag_model_from_the_generic_derivation():
         scenario_data(duration=20.0, sigma={"initial": 0, "switches": [[6.0, 1], [12.0, 0]]})
     )
     model = compile_system(mecanum_symbolic(drag=True), mecanum_point())
-    trace, _ = integrate(scenario, noise=False, model=model)
+    trace, _, _ = integrate(scenario, noise=False, model=model)
     assert check_position_error_is_analytic(scenario, trace) < 1e-3
 
 
@@ -137,7 +137,7 @@ def test_naive_baseline_jumps_v2_and_loses_the_position():
     scenario = config.validate(
         scenario_data(duration=20.0, sigma={"initial": 0, "switches": [[6.0, 1], [12.0, 0]]})
     )
-    trace, _ = integrate(scenario, controller="naive", noise=False)
+    trace, _, _ = integrate(scenario, controller="naive", noise=False)
     v2 = trace[:, COL["v2"]]
     switch = int(np.flatnonzero(np.diff(trace[:, COL["sigma"]]) < 0)[0]) + 1
     assert abs(v2[switch - 1]) > 1.0 and v2[switch] == 0.0
@@ -154,7 +154,7 @@ def test_supervisor_falls_back_when_the_desired_speed_vanishes():
         sigma={"initial": 0, "switches": []},
     )
     scenario = config.validate(data)
-    trace, events = integrate(scenario, noise=False)
+    trace, events, _ = integrate(scenario, noise=False)
     reasons = [e.reason for e in events]
     assert reasons[0] == "aligned with the direction of travel"
     assert any(r.startswith("fallback: ") for r in reasons), reasons

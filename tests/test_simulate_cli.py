@@ -100,3 +100,15 @@ def test_schema_is_json_schema(capsys):
     schema = json.loads(capsys.readouterr().out)
     assert schema["additionalProperties"] is False
     assert "duration" in schema["required"]
+
+
+def test_a_baseline_that_meets_its_singularity_ends_with_its_reason(tmp_path, capsys):
+    out = tmp_path / "naive"
+    code = main(["simulate", str(CONFIG / "line.yaml"), "--out", str(out), "--controller", "naive"])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"].startswith("naive energy-saving law is singular at v1 = 0 (t = ")
+    stopped_at = float(summary["stop_reason"].rsplit("t = ", 1)[1].split()[0])
+    _, rows = read_trace(out / "trace.csv")
+    assert rows[-1, 0] == pytest.approx(stopped_at, abs=0.011) and np.all(np.isfinite(rows))
+    assert "stopped: naive energy-saving law is singular" in capsys.readouterr().out

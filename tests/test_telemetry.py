@@ -114,7 +114,7 @@ def test_web_viewer_serves_a_page_on_loopback_that_renders(tmp_path):
     scenario = config.validate(
         scenario_data(duration=6.0, settle_time=1.0, sigma={"initial": 0, "switches": [[2.0, 1]]})
     )
-    rows, events = integrate(scenario, noise=False)
+    rows, events, _ = integrate(scenario, noise=False)
     telemetry = Telemetry(tmp_path / "run.rrd", scenario, TRACE_COLUMNS, "web", "web viewer test")
     try:
         for row in rows:
