@@ -3,6 +3,8 @@
 import can
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from deploy.buses import open_bus, unique_channel
 from deploy.faults import FaultyBus
@@ -161,3 +163,40 @@ def test_rare_send_errors_are_retried_and_bus_off_stops_the_robot():
     assert summary["stop_reason"] is None and summary["send_retries"] > 0
     _, summary = hil({"bus_off_at": 10.0})
     assert summary["stop_reason"].startswith("bus send failed 3 times")
+
+
+@pytest.fixture(scope="module")
+def running_pair():
+    """One lockstep run brought to the running state, shared by the examples below."""
+    scenario = config.validate(
+        scenario_data(duration=1000.0, settle_time=1.0, sigma={"initial": 0, "switches": []})
+    )
+    run = InProcessRun(scenario, None, noise=False, operator=False)
+    while run.controller.tau < 1.0:
+        run.step()
+    intruder = open_bus("virtual", run.channel)
+    yield run, intruder
+    intruder.shutdown()
+    run.close()
+
+
+frames = st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8), st.booleans())
+
+
+@settings(
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+@given(batch=st.lists(frames, min_size=1, max_size=6))
+def test_any_frames_on_the_bus_are_handled_without_an_exception(running_pair, batch):
+    run, intruder = running_pair
+    for can_id, data, remote in batch:
+        message = can.Message(
+            arbitration_id=can_id, data=None if remote else data, is_remote_frame=remote,
+            dlc=len(data), is_extended_id=False,
+        )  # fmt: skip
+        intruder.send(message)
+    run.step()  # both nodes drain the bus: nothing may escape
+    reason = run.controller.stop_reason
+    assert reason is None or reason.startswith(("drive node", "stale encoder data"))
