@@ -136,6 +136,8 @@ class _Layout:
         codes, position = "<", 0
         self.names: list[str] = []
         self.bounds: list[tuple[float, float] | None] = []
+        self.masks: list[tuple[int, int]] = []
+        """(index, mask) of fields narrower than their byte (a flag bit): the rest is unused."""
         for signal in fields:
             aligned = signal.byte_order == "little_endian" and signal.start % 8 == 0
             if not aligned or signal.scale != 1 or signal.offset != 0 or signal.start < position:
@@ -147,9 +149,12 @@ class _Layout:
                 codes += "f"
                 self.bounds.append(None)
             else:
-                code = _STRUCT_CODES.get((signal.length, signal.is_signed))
+                narrow = signal.length < 8 and not signal.is_signed
+                code = "B" if narrow else _STRUCT_CODES.get((signal.length, signal.is_signed))
                 if code is None:
                     raise ValueError(f"{spec.name}.{signal.name}: {signal.length} bits")
+                if narrow:
+                    self.masks.append((len(self.names), (1 << signal.length) - 1))
                 low = -(2 ** (signal.length - 1)) if signal.is_signed else 0
                 high = 2 ** (signal.length - 1) - 1 if signal.is_signed else 2**signal.length - 1
                 if signal.minimum is not None:
@@ -159,7 +164,7 @@ class _Layout:
                 codes += code
                 self.bounds.append((low, high))
             self.names.append(signal.name)
-            position = signal.start + signal.length
+            position = signal.start + max(signal.length, 8 if not signal.is_float else 0)
         codes += "x" * ((spec.length * 8 - position) // 8)
         self.struct = struct.Struct(codes)
         if self.struct.size != spec.length:
@@ -184,7 +189,12 @@ class _Layout:
         return self.struct.pack(*ordered)
 
     def unpack(self, data: bytes) -> dict[str, float]:
-        return dict(zip(self.names, self.struct.unpack(data), strict=True))
+        values = self.struct.unpack(data)
+        if self.masks:
+            values = list(values)  # type: ignore[assignment]
+            for index, mask in self.masks:
+                values[index] &= mask  # type: ignore[index]
+        return dict(zip(self.names, values, strict=True))
 
 
 FLOAT32_MAX = 3.4028234663852886e38

@@ -187,7 +187,15 @@ def test_struct_layouts_pack_exactly_what_cantools_packs(command_and_signals):
 def test_layouts_cover_the_hot_messages():
     for command in (Command.SET_INPUT_VEL, Command.GET_ENCODER_ESTIMATES, Command.SET_AXIS_STATE):
         assert CODEC.uses_layout(command)
-    assert not CODEC.uses_layout(Command.HEARTBEAT)  # its 1-bit flag goes through cantools
+    assert CODEC.uses_layout(Command.HEARTBEAT)  # its 1-bit flag is a masked byte
+
+
+def test_flag_bit_ignores_the_unused_bits_of_its_byte_like_cantools():
+    data = bytes.fromhex("0000000108007f00")  # flag byte 0x7f: bit 48 set, bits 49-54 noise
+    message = can.Message(arbitration_id=0x001, data=data, is_extended_id=False)
+    decoded = dict(CODEC.decode(message).signals)
+    assert decoded == CODEC.message(Command.HEARTBEAT).decode(data, decode_choices=False)
+    assert decoded["Trajectory_Done_Flag"] == 1
 
 
 def test_layout_refuses_out_of_range_integers():
