@@ -63,7 +63,27 @@ BAD = [
     (
         "settle after end",
         mutate(["settle_time"], 100.0),
-        "settle_time 100.0 must be below duration",
+        "settle_time 100.0 must be below duration 40.0",
+    ),
+    (
+        "switch after end",
+        mutate(["sigma", "switches"], [[50.0, 1]]),
+        "sigma.switches: switch at 50.0 s is after duration 40.0",
+    ),
+    (
+        "no hysteresis",
+        {**scenario_data(), "supervisor": {"min_sagittal_speed": 0.1}},
+        "supervisor: fallback_sagittal_speed must be below min_sagittal_speed",
+    ),
+    (
+        "open operator",
+        {**scenario_data(), "operator": {"host": "0.0.0.0"}},
+        "operator: host 0.0.0.0 is not loopback: a token is required",
+    ),
+    (
+        "drop rate above 1",
+        {**scenario_data(), "faults": {"drop_rate": 1.5}},
+        "faults.drop_rate = 1.5: Input should be less than or equal to 1",
     ),
     ("not yaml", "duration: [1, 2\n", "not valid YAML at line"),
     ("duplicate key", "duration: 1\nduration: 2\n", "duplicate key 'duration' at line 2"),
