@@ -23,7 +23,7 @@ import can
 from controller.form import ModelForm, check_sigma
 from controller.odometry import Odometry
 from controller.setup import build_law, build_supervisor
-from controller.supervisor import MODE_NAMES, ModeController
+from controller.supervisor import ModeController
 from controller.trajectories import Reference, SigmaSchedule
 from mecanum import config
 from mecanum.errors import ProtocolError, SafetyError, SingularityError, StartupError
@@ -452,6 +452,3 @@ def state_name(state: int) -> str:
         return AxisState(state).name
     except ValueError:
         return f"state {state}"
-
-
-__all__ = ["MODE_NAMES", "RECORD_COLUMNS", "ControllerNode", "NodeState"]

@@ -140,7 +140,15 @@ def _controller(args: argparse.Namespace) -> int:
     out.begin()
     interface = args.interface or scenario.bus.interface
     channel = args.channel or scenario.bus.channel
-    summary = run_controller(scenario, interface, channel, out, args.start_at, args.operator_port)
+    summary = run_controller(
+        scenario,
+        interface,
+        channel,
+        out,
+        args.start_at,
+        args.operator_port,
+        announce=lambda text: print(text, file=sys.stderr, flush=True),
+    )
     if summary["stop_reason"]:
         print(f"stopped: {summary['stop_reason']}", file=sys.stderr)
         return 1

@@ -7,7 +7,9 @@ instant shared by processes on one machine), so their traces line up.
 from __future__ import annotations
 
 import csv
+import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,8 @@ from deploy.outputs import RunDirectory
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
+log = logging.getLogger(__name__)
+
 PLANT_TRACE = "plant.csv"
 CONTROLLER_TRACE = "controller.csv"
 CONTROLLER_SUMMARY = "controller.json"
@@ -47,6 +51,7 @@ def run_controller(
     start_at: float | None = None,
     operator_port: int | None = None,
     trace_name: str = CONTROLLER_TRACE,
+    announce: Callable[[str], None] = log.info,
 ) -> dict[str, Any]:
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal."""
     import json
@@ -63,7 +68,7 @@ def run_controller(
     channels = start_channels(node, scenario.operator, operator_port)
     for channel_object in channels:
         if hasattr(channel_object, "url"):
-            print(f"operator channel on {channel_object.url}", flush=True)  # noqa: T201
+            announce(f"operator channel on {channel_object.url}")
     writer = out.trace_writer(NODE_COLUMNS) if trace_name == "trace.csv" else None
     if writer is None:
         from deploy.outputs import TraceWriter
