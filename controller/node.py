@@ -114,6 +114,7 @@ class ControllerNode:
         self.schedule = SigmaSchedule(scenario.sigma)
         self.drives = {robot.node_id(w): DriveView(robot.node_id(w)) for w in WHEELS}
         self.wheel_of = {robot.node_id(w): w for w in WHEELS}
+        self._wheel_drives = [(w, self.drives[robot.node_id(w)]) for w in WHEELS]
         start = scenario.initial_state
         self.odometry = Odometry(self.geometry, (start.x, start.y, start.theta))
         self.v1, self.v2 = start.v1, start.v2
@@ -126,12 +127,10 @@ class ControllerNode:
         self.counters = Counters()
         self.stop_reason: str | None = None
         self.stop_time: float | None = None
-        self.last_command = (0.0, 0.0, 0.0, 0.0)
         self.last_command_at: float | None = None
         self._lock = threading.Lock()
         self._mode_override: int | None = None
         self._pause_requested = False
-        self._last_sigma = (0, 0)
 
     # -- operator interface (thread-safe) -------------------------------------------------
     def request_mode(self, sigma: int) -> None:
@@ -203,10 +202,8 @@ class ControllerNode:
         tau, h = self.tau, self.period
         sample = self.reference(tau)
         requested = self.schedule(tau) if override is None else override
-        angles = {
-            self.wheel_of[n]: self.scaling.to_wheel(self.wheel_of[n], d.position)
-            for n, d in self.drives.items()
-        }
+        to_wheel = self.scaling.to_wheel
+        angles = {w: to_wheel(w, d.position) for w, d in self._wheel_drives}
         px, py, theta = self.odometry.update(angles)
         x = [px, py, theta, self.v1, self.v2]
 
@@ -224,16 +221,10 @@ class ControllerNode:
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
             self.counters.clipped_commands += 1
         self._send_wheels(wheels, t)
-        measured = tuple(
-            self.scaling.to_wheel(self.wheel_of[n], self.drives[n].velocity) for n in self.drives
-        )
-        measured_by_wheel = dict(
-            zip((self.wheel_of[n] for n in self.drives), measured, strict=True)
-        )
         row = (
             tau, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref[0],
             px, py, theta, self.v1, self.v2, u1, u2, u3, *wheels,
-            *(measured_by_wheel[w] for w in WHEELS),
+            *(to_wheel(w, d.velocity) for w, d in self._wheel_drives),
         )  # fmt: skip
         self.v1 += u1 * h
         self.v2 += u2 * h
@@ -442,7 +433,6 @@ class ControllerNode:
                     Command.SET_INPUT_VEL, node, {"Input_Vel": rev_s, "Input_Torque_FF": 0.0}
                 )
             )
-        self.last_command = tuple(wheels)  # type: ignore[assignment]
         self.last_command_at = t
 
 

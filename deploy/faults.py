@@ -131,6 +131,13 @@ SETTLE_AFTER_STOP = 0.5
 """How long a run goes on after the wheels came to rest with a silent controller [s]."""
 
 
+def _stopped_at(stop: float | None, t: float, recorded: float | None) -> float | None:
+    """When a node stopped: the first time seen at or after ``stop``, kept once recorded."""
+    if recorded is not None or stop is None or t < stop:
+        return recorded
+    return t
+
+
 class NodeFaults:
     """The node-level faults of a run (a silent drive, a silent controller) and what followed."""
 
@@ -145,19 +152,14 @@ class NodeFaults:
     def firmware_alive(self, t: float) -> bool:
         """False from ``firmware_stop_at`` on (the first call after it records the time)."""
         stop = self.faults.firmware_stop_at if self.faults else None
-        if stop is None or t < stop:
-            return True
-        if self.firmware_stopped_at is None:
-            self.firmware_stopped_at = t
-        return False
+        self.firmware_stopped_at = _stopped_at(stop, t, self.firmware_stopped_at)
+        return self.firmware_stopped_at is None
 
     def controller_alive(self, t: float) -> bool:
+        """False from ``controller_stop_at`` on (the first call after it records the time)."""
         stop = self.faults.controller_stop_at if self.faults else None
-        if stop is None or t < stop:
-            return True
-        if self.controller_stopped_at is None:
-            self.controller_stopped_at = t
-        return False
+        self.controller_stopped_at = _stopped_at(stop, t, self.controller_stopped_at)
+        return self.controller_stopped_at is None
 
     def observe(
         self, t: float, disarm_times: list[float | None], wheel_speeds: tuple[float, ...]

@@ -296,17 +296,16 @@ class InProcessRun:
         except KeyboardInterrupt as exc:
             name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
             self.controller.safe_stop(f"interrupted by {name}", self.clock)
-            self.wall_time = time.perf_counter() - started
-            self.close()
             raise
         except BaseException as exc:
             self.controller.safe_stop(f"error: {exc}", self.clock)
             self.error = str(exc)
-            self.wall_time = time.perf_counter() - started
-            self.close()
             raise
-        self.wall_time = time.perf_counter() - started
-        return self.close()
+        finally:
+            # Whatever ended the run, its outputs are flushed and complete up to this moment.
+            self.wall_time = time.perf_counter() - started
+            summary = self.close()
+        return summary
 
     def _run_realtime(self, progress: Callable[[float], None] | None) -> None:
         stop = threading.Event()

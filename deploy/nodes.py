@@ -13,8 +13,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import can
-
 from controller.node import ControllerNode, NodeState
 from deploy.buses import TappedBus, open_bus
 from deploy.buslog import CAN_LOG, BusLog
@@ -28,7 +26,7 @@ from deploy.launcher import (
     use_realtime_priority,
 )
 from deploy.operator import close_channels, start_channels
-from deploy.outputs import RunDirectory
+from deploy.outputs import BackgroundWriter, RunDirectory, TraceWriter
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
@@ -37,10 +35,6 @@ log = logging.getLogger(__name__)
 PLANT_TRACE = "plant.csv"
 CONTROLLER_TRACE = "controller.csv"
 CONTROLLER_SUMMARY = "controller.json"
-
-
-def _bus(interface: str, channel: str) -> can.BusABC:
-    return open_bus(interface, channel)
 
 
 def run_controller(
@@ -60,7 +54,7 @@ def run_controller(
     bus_log = BusLog(out.file(CAN_LOG))
     clock = {"t": 0.0}
     bus = TappedBus(
-        _bus(interface, channel),
+        open_bus(interface, channel),
         on_send=lambda m: bus_log.record(m, clock["t"], rx=False),
         on_recv=lambda m: bus_log.record(m, clock["t"], rx=True),
     )
@@ -69,11 +63,8 @@ def run_controller(
     for channel_object in channels:
         if hasattr(channel_object, "url"):
             announce(f"operator channel on {channel_object.url}")
-    writer = out.trace_writer(NODE_COLUMNS) if trace_name == "trace.csv" else None
-    if writer is None:
-        from deploy.outputs import TraceWriter
-
-        writer = TraceWriter(out.file(trace_name), NODE_COLUMNS)
+    trace = TraceWriter(out.file(trace_name), NODE_COLUMNS)
+    writer = BackgroundWriter([trace])  # file I/O off the control path, as in InProcessRun
     timing = LoopTiming()
     start = time.monotonic() if start_at is None else start_at
     started = time.perf_counter()
@@ -97,7 +88,8 @@ def run_controller(
         raise
     finally:
         close_channels(channels)
-        writer.close()
+        writer.drain()
+        trace.close()
         bus_log.close()
         bus.shutdown()
         wall = time.perf_counter() - started
@@ -133,7 +125,7 @@ def run_firmware(
     duration: float | None = None,
 ) -> None:
     """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time)."""
-    bus = _bus(interface, channel)
+    bus = open_bus(interface, channel)
     node = FirmwareNode(scenario, bus, noise=noise)
     start = time.monotonic() if start_at is None else start_at
     plant_file = out.file(PLANT_TRACE).open("w", newline="") if out else None

@@ -34,6 +34,14 @@ def short_scenario(**overrides):
     return config.validate(data)
 
 
+@pytest.fixture
+def short_run():
+    """A 12 s lockstep run of the short scenario, no noise, no operator channel; closed after."""
+    run = InProcessRun(short_scenario(), None, noise=False, operator=False)
+    yield run
+    run.close()
+
+
 def run_until(run, condition, limit=10_000):
     for _ in range(limit):
         if condition():
@@ -153,72 +161,57 @@ def test_operator_commands_over_tcp_change_the_mode():
         run.close()
 
 
-def test_startup_names_the_missing_node():
-    scenario = short_scenario()
-    run = InProcessRun(scenario, None, noise=False, operator=False)
-    try:
-        run.firmware.silence(3)
-        with pytest.raises(StartupError, match=r"no heartbeat from node ID\(s\) 3 \(rl\)"):
-            for _ in range(1000):
-                run.step()
-    finally:
-        run.close()
+def test_startup_names_the_missing_node(short_run):
+    run = short_run
+    run.firmware.silence(3)
+    with pytest.raises(StartupError, match=r"no heartbeat from node ID\(s\) 3 \(rl\)"):
+        for _ in range(1000):
+            run.step()
 
 
-def test_silent_drive_stops_the_robot_within_the_staleness_bound():
-    scenario = short_scenario()
-    run = InProcessRun(scenario, None, noise=False, operator=False)
-    try:
-        run_until(run, lambda: run.controller.tau >= 5.0)
-        silenced_at = run.clock
-        run.firmware.silence()
-        run_until(run, lambda: run.controller.state is NodeState.STOPPED, limit=100)
-        bound = scenario.controller.stale_periods * scenario.period
-        assert run.controller.stop_time - silenced_at <= bound + scenario.period + 1e-9
-        assert "stale encoder data" in run.controller.stop_reason
-    finally:
-        run.close()
+def test_silent_drive_stops_the_robot_within_the_staleness_bound(short_run):
+    run = short_run
+    scenario = run.scenario
+    run_until(run, lambda: run.controller.tau >= 5.0)
+    silenced_at = run.clock
+    run.firmware.silence()
+    run_until(run, lambda: run.controller.state is NodeState.STOPPED, limit=100)
+    bound = scenario.controller.stale_periods * scenario.period
+    assert run.controller.stop_time - silenced_at <= bound + scenario.period + 1e-9
+    assert "stale encoder data" in run.controller.stop_reason
 
 
-def test_safety_stop_zeroes_the_wheels_and_idles_the_drives():
-    scenario = short_scenario()
-    run = InProcessRun(scenario, None, noise=False, operator=False)
-    try:
-        run_until(run, lambda: run.controller.tau >= 5.0)
-        run.controller.safe_stop("test stop", run.clock)
-        run.step()
-        assert all(
-            axis.state is AxisState.IDLE and axis.input_vel == 0.0
-            for axis in run.firmware.axes.values()
-        )
-        assert run.controller.stop_reason == "test stop"
-    finally:
-        run.close()
+def test_safety_stop_zeroes_the_wheels_and_idles_the_drives(short_run):
+    run = short_run
+    run_until(run, lambda: run.controller.tau >= 5.0)
+    run.controller.safe_stop("test stop", run.clock)
+    run.step()
+    assert all(
+        axis.state is AxisState.IDLE and axis.input_vel == 0.0
+        for axis in run.firmware.axes.values()
+    )
+    assert run.controller.stop_reason == "test stop"
 
 
-def test_silent_controller_lets_the_watchdogs_stop_every_wheel():
-    scenario = short_scenario()
-    run = InProcessRun(scenario, None, noise=False, operator=False)
-    try:
-        run_until(run, lambda: run.controller.tau >= 5.0)
-        assert max(abs(w) for w in run.firmware.wheel_speeds()) > 5.0
-        last_command = run.clock
-        timeout = scenario.drive.watchdog_timeout
-        t = last_command
-        while t < last_command + timeout + 0.2:
-            t += 0.001
-            run.firmware.step(t)
-            if t > last_command + timeout + 1e-3:
-                assert all(a.state is AxisState.IDLE for a in run.firmware.axes.values())
-        assert all(a.errors & AxisError.WATCHDOG_TIMER_EXPIRED for a in run.firmware.axes.values())
-        assert max(abs(w) for w in run.firmware.wheel_speeds()) < 0.01
-    finally:
-        run.close()
+def test_silent_controller_lets_the_watchdogs_stop_every_wheel(short_run):
+    run = short_run
+    scenario = run.scenario
+    run_until(run, lambda: run.controller.tau >= 5.0)
+    assert max(abs(w) for w in run.firmware.wheel_speeds()) > 5.0
+    last_command = run.clock
+    timeout = scenario.drive.watchdog_timeout
+    t = last_command
+    while t < last_command + timeout + 0.2:
+        t += 0.001
+        run.firmware.step(t)
+        if t > last_command + timeout + 1e-3:
+            assert all(a.state is AxisState.IDLE for a in run.firmware.axes.values())
+    assert all(a.errors & AxisError.WATCHDOG_TIMER_EXPIRED for a in run.firmware.axes.values())
+    assert max(abs(w) for w in run.firmware.wheel_speeds()) < 0.01
 
 
-def test_bad_frames_on_the_bus_are_counted_and_ignored():
-    scenario = short_scenario()
-    run = InProcessRun(scenario, None, noise=False, operator=False)
+def test_bad_frames_on_the_bus_are_counted_and_ignored(short_run):
+    run = short_run
     intruder = open_bus("virtual", run.channel)
     try:
         run_until(run, lambda: run.controller.tau >= 2.0)
@@ -238,7 +231,6 @@ def test_bad_frames_on_the_bus_are_counted_and_ignored():
         assert run.controller.state is NodeState.RUNNING
     finally:
         intruder.shutdown()
-        run.close()
 
 
 def test_commands_beyond_max_wheel_speed_are_clipped_and_counted(tmp_path):
