@@ -3,7 +3,9 @@
 Each period: latest encoder estimates -> wheel angles and speeds -> odometry pose; the mode
 supervisor and the unified law; the dynamic extension (v1, v2) integrated; inverse kinematics;
 four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale encoder data, a silent drive or a
-drive error stops the robot (zero velocity, then IDLE) and records why. The node never reads a
+drive error stops the robot (zero velocity, then IDLE) and records why. Every end of a run, the
+scenario's end included, goes through that same stop, and the node keeps listening until each
+drive's heartbeat reports IDLE (or ``controller.stop_timeout`` runs out). The node never reads a
 clock: each step is given its time.
 """
 
@@ -44,10 +46,17 @@ log = logging.getLogger(__name__)
 SEND_ATTEMPTS = 3
 CONFIGURE_RETRY = 0.25
 """Seconds after which start-up sends the configuration again to drives not yet armed."""
+STOP_RESEND = 0.25
+"""Seconds after which a stop sends zero velocity and IDLE again to drives not yet IDLE."""
+COMPLETED = "completed"
+"""How a run that reached the scenario's duration ended."""
+SHUTDOWN_KEYS = ("ended_by", "stop_commanded_at", "idle_confirmed", "all_idle", "idle_latency")
+"""The summary keys of :meth:`ControllerNode.shutdown_figures`."""
 _HEARTBEAT = Command.HEARTBEAT
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
 _SET_INPUT_VEL = Command.SET_INPUT_VEL
 _CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
+_IDLE = AxisState.IDLE
 """Enum members as module constants: a class attribute lookup of a member costs a call."""
 KNOWN_AXIS_STATES = frozenset(range(14))
 """ODrive's axis states 0..13; anything else in a heartbeat is a damaged frame."""
@@ -68,8 +77,10 @@ class NodeState(Enum):
     RUNNING = "running"
     PAUSED = "paused"
     """Operator STOP: wheels held at zero, reference time frozen, drives armed."""
+    STOPPING = "stopping"
+    """Zero velocity and IDLE sent to every drive: waiting for their heartbeats to report IDLE."""
     STOPPED = "stopped"
-    """Safety stop: wheels zeroed and drives set IDLE."""
+    """The end: every drive reported IDLE, or the wait for it ran out."""
 
 
 @dataclass
@@ -141,7 +152,16 @@ class ControllerNode:
         """Periods run so far: the reference time is running_steps * period [s]."""
         self.counters = Counters()
         self.stop_reason: str | None = None
+        """Why a stop cut the run short; None when it ran to the scenario's end."""
         self.stop_time: float | None = None
+        """When the stop (zero velocity, then IDLE) was first sent [s]."""
+        self.ended_by: str | None = None
+        """The stop's reason, or COMPLETED."""
+        self.idle_confirmed: dict[int, float] = {}
+        """Node ID -> time of the first heartbeat after the stop that reported IDLE [s]."""
+        self._stop_sent_at = 0.0
+        self._last_sigmas = (0.0, 0.0, 0.0)
+        """(requested, active sigma, theta_ref) of the last row, for the stop's row."""
         self.last_command_at: float | None = None
         self._lock = threading.Lock()
         self._mode_override: int | None = None
@@ -180,21 +200,34 @@ class ControllerNode:
             }
 
     # -- the period ----------------------------------------------------------------------
+    @property
+    def ended(self) -> bool:
+        """Whether the run is over: the stop was sent and its wait is done."""
+        return self.state is NodeState.STOPPED
+
     def step(self, t: float) -> tuple[float, ...] | None:
-        """One period at node time t [s]; returns a RECORD_COLUMNS row while running."""
+        """One period at node time t [s]; returns a RECORD_COLUMNS row while running.
+
+        The row of the period that stops the robot holds the zero command.
+        """
         self._drain(t)
-        if self.state is NodeState.STARTING:
+        state = self.state
+        if state is NodeState.STOPPING:
+            self._stopping(t)
+            return None
+        if state is NodeState.STOPPED:
+            return None
+        if state is NodeState.STARTING:
             self._starting(t)
             return None
-        if self.state is NodeState.ARMING:
+        if state is NodeState.ARMING:
             self._arming(t)
-            return None
-        if self.state is NodeState.STOPPED:
             return None
         fault = self._fault(t)
         if fault is not None:
-            self.safe_stop(fault, t)
-            return None
+            return self.safe_stop(fault, t)
+        if self.tau >= self.scenario.duration - 1e-9:
+            return self.safe_stop(None, t)
         with self._lock:
             pause, override = self._pause_requested, self._mode_override
         if pause:
@@ -207,11 +240,9 @@ class ControllerNode:
         try:
             return self._control(t, override)
         except SingularityError as exc:
-            self.safe_stop(f"singular command: {exc}", t)
-            return None
+            return self.safe_stop(f"singular command: {exc}", t)
         except SafetyError as exc:
-            self.safe_stop(str(exc), t)
-            return None
+            return self.safe_stop(str(exc), t)
 
     def _control(self, t: float, override: int | None) -> tuple[float, ...]:
         tau, h = self.tau, self.period
@@ -237,6 +268,7 @@ class ControllerNode:
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
             self.counters.clipped_commands += 1
         self._send_wheels(wheels, t)
+        self._last_sigmas = (requested, decision.sigma, theta_ref[0])
         row = (
             tau, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref[0],
             px, py, theta, self.v1, self.v2, u1, u2, u3, *wheels,
@@ -352,28 +384,91 @@ class ControllerNode:
                 return f"stale encoder data from node {self._label(node)}: {1000 * age:.0f} ms old"
         return None
 
-    def safe_stop(self, reason: str, t: float) -> None:
-        """Zero the wheels, then set every drive IDLE; remember why (first reason wins)."""
-        if self.state is NodeState.STOPPED:
-            return
-        log.warning("safety stop at t=%.3f: %s", t, reason)
-        self.stop_reason = self.stop_reason or reason
+    def safe_stop(self, reason: str | None, t: float) -> tuple[float, ...] | None:
+        """Zero the wheels, then set every drive IDLE, then wait for each to report IDLE.
+
+        ``reason`` None is the scenario's normal end; otherwise the first reason is kept in
+        ``stop_reason``. Returns the trace row of the zero command when rows were being made.
+        """
+        if self.state in (NodeState.STOPPING, NodeState.STOPPED):
+            return None
+        if reason is not None:
+            log.warning("safety stop at t=%.3f: %s", t, reason)
+            self.stop_reason = self.stop_reason or reason
+        self.ended_by = reason or COMPLETED
         self.stop_time = t
         self.v1 = self.v2 = 0.0
-        for node in self.drives:
-            for message in (
-                self.codec.encode(
-                    Command.SET_INPUT_VEL, node, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0}
-                ),
-                self.codec.encode(
-                    Command.SET_AXIS_STATE, node, {"Axis_Requested_State": int(AxisState.IDLE)}
-                ),
-            ):
+        rows_made = self.running_steps > 0
+        self.state = NodeState.STOPPING
+        self._send_stop(list(self.drives), t)
+        return self._stop_row() if rows_made else None
+
+    def _send_stop(self, nodes: Sequence[int], t: float) -> None:
+        """Zero velocity to every drive in ``nodes``, then IDLE to each (a failed send is logged:
+        the other drives still get theirs)."""
+        zero = {"Input_Vel": 0.0, "Input_Torque_FF": 0.0}
+        idle = {"Axis_Requested_State": int(AxisState.IDLE)}
+        self._stop_sent_at = t
+        for command, signals in ((Command.SET_INPUT_VEL, zero), (Command.SET_AXIS_STATE, idle)):
+            for node in nodes:
+                message = self.codec.encode(command, node, signals)
                 try:
                     self._send(message)
                 except SafetyError:
-                    log.error("could not send %s to node %d during the stop", message, node)
-        self.state = NodeState.STOPPED
+                    log.error("could not send %s to node %d during the stop", command.name, node)
+        self.last_command_at = t
+
+    def _stopping(self, t: float) -> None:
+        """Collect the drives' IDLE reports; send the stop again to the others; end when all
+        reported, or after ``controller.stop_timeout``."""
+        stop_time = self.stop_time if self.stop_time is not None else t
+        waiting = []
+        for node, drive in self.drives.items():
+            if node in self.idle_confirmed:
+                continue
+            heard = drive.heartbeat_at
+            if heard is not None and heard > stop_time and drive.state == _IDLE:
+                self.idle_confirmed[node] = heard
+            else:
+                waiting.append(node)
+        if not waiting or t - stop_time >= self.scenario.controller.stop_timeout - 1e-9:
+            self.state = NodeState.STOPPED
+            if waiting:
+                names = ", ".join(self._label(n) for n in waiting)
+                log.error("no IDLE heartbeat from node ID(s) %s after the stop", names)
+            return
+        if t - self._stop_sent_at >= STOP_RESEND - 1e-9:
+            self._send_stop(waiting, t)
+
+    def _stop_row(self) -> tuple[float, ...]:
+        """The trace row of the stop: the last pose and references, every command zero."""
+        tau = self.tau
+        sample = self.reference(tau)
+        (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
+        px, py, theta = self.odometry.update(
+            (fl.position * a, fr.position * b, rr.position * c, rl.position * d)
+        )
+        requested, sigma, theta_ref = self._last_sigmas
+        return (
+            tau, requested, sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref,
+            px, py, theta, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d,
+        )  # fmt: skip
+
+    def shutdown_figures(self) -> dict[str, Any]:
+        """How the run ended, on the wire: which drives reported IDLE after the stop, and when."""
+        stop_time = self.stop_time
+        confirmed = {self.wheel_of[node].key: self.idle_confirmed.get(node) for node in self.drives}
+        latency = None
+        if stop_time is not None and len(self.idle_confirmed) == len(self.drives):
+            latency = max(self.idle_confirmed.values()) - stop_time
+        return {
+            "ended_by": self.ended_by,
+            "stop_commanded_at": stop_time,
+            "idle_confirmed": confirmed,
+            "all_idle": stop_time is not None and len(self.idle_confirmed) == len(self.drives),
+            "idle_latency": latency,
+        }
 
     # -- bus -------------------------------------------------------------------------------
     def _drain(self, t: float) -> None:

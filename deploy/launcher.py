@@ -151,6 +151,22 @@ def paced_loop(
         k += 1
 
 
+def paced_steps(period: float, start: float, step: Callable[[float], object]) -> Callable[[], None]:
+    """One call, one ``step(t)`` at the next deadline of the grid ``start + k * period``.
+
+    For the wind-down after an interruption: the steps go on at the loop's rate, on its clock.
+    """
+
+    def next_step() -> None:
+        now = time.monotonic()
+        deadline = start + (math.floor((now - start) / period) + 1) * period
+        if deadline > now:
+            time.sleep(deadline - now)
+        step(deadline - start)
+
+    return next_step
+
+
 @contextmanager
 def quiet_collector() -> Iterator[None]:
     """No automatic garbage collection inside a real-time loop (a full pass takes milliseconds).
@@ -244,9 +260,10 @@ class InProcessRun:
 
     @property
     def finished(self) -> bool:
+        """The controller ended (its stop confirmed or timed out), or it went silent and the
+        drives' watchdogs have stopped the wheels."""
         return (
-            self.controller.state is NodeState.STOPPED
-            or self.controller.tau >= self.scenario.duration - 1e-9
+            self.controller.ended
             or self.node_faults.done
             or self.clock > self.scenario.duration + 10.0  # a frozen controller's run ends too
         )
@@ -292,23 +309,44 @@ class InProcessRun:
                 if realtime:
                     self._run_realtime(progress)
                 else:
-                    while not self.finished:
-                        self.step()
-                        if progress is not None and self.steps % 50 == 0:
-                            progress(self.controller.tau)
-        except KeyboardInterrupt as exc:
-            name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-            self.controller.safe_stop(f"interrupted by {name}", self.clock)
-            raise
-        except BaseException as exc:
-            self.controller.safe_stop(f"error: {exc}", self.clock)
-            self.error = str(exc)
-            raise
+                    try:
+                        while not self.finished:
+                            self.step()
+                            if progress is not None and self.steps % 50 == 0:
+                                progress(self.controller.tau)
+                    except BaseException as exc:
+                        self._stop_for(exc)
+                        self._wind_down(self.step)
+                        raise
         finally:
             # Whatever ended the run, its outputs are flushed and complete up to this moment.
             self.wall_time = time.perf_counter() - started
             summary = self.close()
         return summary
+
+    def _stop_for(self, exc: BaseException) -> None:
+        """The stop an interruption or an error calls for; its row goes to the trace."""
+        if isinstance(exc, KeyboardInterrupt):
+            name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+            reason = f"interrupted by {name}"
+        else:
+            reason = f"error: {exc}"
+            self.error = str(exc)
+        if self.node_faults.controller_alive(self.clock):
+            row = self.controller.safe_stop(reason, self.clock)
+            if row is not None:
+                self._row(row)
+
+    def _wind_down(self, step: Callable[[], None]) -> None:
+        """Keep both nodes going until the drives report IDLE (bounded by stop_timeout).
+
+        A failure now must not hide the one that ended the run: it is logged, and the wait ends.
+        """
+        try:
+            while self.controller.state is NodeState.STOPPING:
+                step()
+        except Exception as exc:
+            log.error("while waiting for the drives to report IDLE: %s", exc)
 
     def _run_realtime(self, progress: Callable[[float], None] | None) -> None:
         stop = threading.Event()
@@ -343,7 +381,14 @@ class InProcessRun:
         worker.start()
         try:
             with quiet_collector():
-                paced_loop(self.scenario.period, start, controller_step, self.timing, COLLECT_EVERY)
+                try:
+                    paced_loop(
+                        self.scenario.period, start, controller_step, self.timing, COLLECT_EVERY
+                    )
+                except BaseException as exc:
+                    self._stop_for(exc)
+                    self._wind_down(paced_steps(self.scenario.period, start, controller_step))
+                    raise
         finally:
             stop.set()
             worker.join(timeout=1.0)
@@ -387,6 +432,7 @@ class InProcessRun:
                 "realtime_factor": simulated / self.wall_time if self.wall_time > 0 else math.inf,
                 "stop_reason": self.controller.stop_reason,
                 "stop_time": self.controller.stop_time,
+                **self.controller.shutdown_figures(),
                 "error": self.error,
                 "pids": {"controller": os.getpid(), "firmware": os.getpid()},
                 "operator_refused": sum(getattr(c, "refused", 0) for c in self.channels),

@@ -22,6 +22,7 @@ from deploy.launcher import (
     LoopTiming,
     Terminated,
     paced_loop,
+    paced_steps,
     quiet_collector,
     termination_as_interrupt,
     use_realtime_priority,
@@ -76,17 +77,30 @@ def run_controller(
         row = node.step(t)
         if row is not None:
             writer.write((*row, t))
-        return node.state is not NodeState.STOPPED and node.tau < scenario.duration - 1e-9
+        return not node.ended
+
+    def stop_for(reason: str) -> None:
+        """Stop the robot and keep listening until the drives report IDLE (bounded)."""
+        row = node.safe_stop(reason, clock["t"])
+        if row is not None:
+            writer.write((*row, clock["t"]))
+        next_step = paced_steps(scenario.period, start, step)
+        try:
+            while node.state is NodeState.STOPPING:
+                next_step()
+        except Exception as exc:
+            log.error("while waiting for the drives to report IDLE: %s", exc)
 
     try:
         with termination_as_interrupt(), quiet_collector():
-            paced_loop(scenario.period, start, step, timing, COLLECT_EVERY)
-    except KeyboardInterrupt as exc:
-        interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-        node.safe_stop(f"interrupted by {interrupted}", clock["t"])
-    except BaseException as exc:
-        node.safe_stop(f"error: {exc}", clock["t"])
-        raise
+            try:
+                paced_loop(scenario.period, start, step, timing, COLLECT_EVERY)
+            except KeyboardInterrupt as exc:
+                interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+                stop_for(f"interrupted by {interrupted}")
+            except BaseException as exc:
+                stop_for(f"error: {exc}")
+                raise
     finally:
         close_channels(channels)
         writer.drain()
@@ -106,6 +120,7 @@ def run_controller(
             "simulated": node.tau,
             "stop_reason": node.stop_reason,
             "stop_time": node.stop_time,
+            **node.shutdown_figures(),
             "events": [e.as_dict() for e in node.supervisor.events],
             "interrupted": interrupted,
             **timing.figures(),

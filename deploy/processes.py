@@ -19,6 +19,7 @@ from typing import Any
 import can
 import numpy as np
 
+from controller.node import SHUTDOWN_KEYS
 from deploy.buses import open_bus, unique_channel
 from deploy.buslog import CAN_LOG, BusLog
 from deploy.launcher import HIL_COLUMNS, NODE_COLUMNS
@@ -166,6 +167,7 @@ def _merge(
             "realtime_factor": node_summary["simulated"] / wall if wall > 0 else 0.0,
             "stop_reason": node_summary["stop_reason"],
             "stop_time": node_summary["stop_time"],
+            **{key: node_summary[key] for key in SHUTDOWN_KEYS},
             "pids": pids,
         }
     )

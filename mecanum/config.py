@@ -240,6 +240,12 @@ class ControllerSettings(Section):
     startup_timeout: Real = _field(
         2.0, "How long start-up waits for all four heartbeats [s].", gt=0, le=60
     )
+    stop_timeout: Real = _field(
+        1.0,
+        "How long the end of a run waits for every drive's heartbeat to report IDLE [s].",
+        gt=0,
+        le=10,
+    )
 
 
 class Supervisor(Section):
@@ -417,6 +423,10 @@ class Scenario(Section):
         return 1.0 / self.controller.rate_hz
 
 
+MAX_FILE_SIZE = 1 << 20
+"""The largest scenario file read [bytes]: a real one is a few kilobytes."""
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
     """A safe loader that refuses duplicate keys (PyYAML silently keeps the last)."""
 
@@ -482,9 +492,24 @@ def load(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, not a scenario file")
+        size = path.stat().st_size
+        if size > MAX_FILE_SIZE:
+            raise ConfigError(
+                f"{path}: {size} bytes is too large for a scenario file (at most {MAX_FILE_SIZE})"
+            )
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
+        ) from None
+    if "\x00" in text:
+        raise ConfigError(f"{path}: not a text file (it holds NUL bytes)")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except ConfigError as exc:

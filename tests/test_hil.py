@@ -21,6 +21,7 @@ from mecanum.errors import StartupError
 from mecanum.kinematics import WHEELS
 from mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling
 from tests.conftest import CONFIG, ROOT, scenario_data
+from tests.wire import assert_stopped_on_the_wire
 
 DBC_NAME = "odrive_cansimple.dbc"
 COL = {name: i for i, name in enumerate(HIL_COLUMNS)}
@@ -79,7 +80,11 @@ def test_lockstep_circle_tracks_with_the_true_pose(circle_hil):
         assert key in summary
     columns, rows = read_trace(circle_hil / "trace.csv")
     assert columns == HIL_COLUMNS
-    assert rows[-1, COL["t"]] == pytest.approx(59.99)
+    # The last row is the stop at the scenario's end: every wheel commanded to zero.
+    assert rows[-1, COL["t"]] == pytest.approx(60.0)
+    assert [rows[-1, COL[f"wheel_{w.key}"]] for w in WHEELS] == [0.0] * 4
+    assert summary["ended_by"] == "completed" and summary["all_idle"]
+    assert_stopped_on_the_wire(circle_hil / "can.log")
 
 
 def test_v2_decays_in_energy_saving_mode_over_the_bus(circle_hil):
@@ -175,7 +180,7 @@ def test_silent_drive_stops_the_robot_within_the_staleness_bound(short_run):
     run_until(run, lambda: run.controller.tau >= 5.0)
     silenced_at = run.clock
     run.firmware.silence()
-    run_until(run, lambda: run.controller.state is NodeState.STOPPED, limit=100)
+    run_until(run, lambda: run.controller.state is NodeState.STOPPING, limit=100)
     bound = scenario.controller.stale_periods * scenario.period
     assert run.controller.stop_time - silenced_at <= bound + scenario.period + 1e-9
     assert "stale encoder data" in run.controller.stop_reason
@@ -285,3 +290,7 @@ def test_processes_run_over_loopback(tmp_path):
     assert np.all(requested[(t > 2.05) & (t < 3.95)] == 1)
     assert np.all(requested[t > 4.05] == 0) and np.all(requested[t < 1.95] == 0)
     assert len(rows) > 500 and np.all(np.isfinite(rows[:, columns.index("x_true")]))
+    # The controller process ends the run itself: zero, IDLE, confirmed by the drives' process.
+    assert summary["ended_by"] == "completed" and summary["all_idle"]
+    assert rows[-1, columns.index("t")] == pytest.approx(6.0)
+    assert_stopped_on_the_wire(tmp_path / "out" / "can.log")
