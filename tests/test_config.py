@@ -1,5 +1,7 @@
 """Scenario validation: every bad file exits 2 with one line naming the key."""
 
+import os
+import re
 import subprocess
 import sys
 
@@ -113,6 +115,46 @@ def test_bad_scenario_exits_2_with_one_line_naming_the_key(tmp_path, capsys, lab
 def test_missing_file_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         config.load(tmp_path / "nope.yaml")
+
+
+def _binary(path):
+    path.write_bytes(b"\xff\xfe\x00")
+    return path, r"not UTF-8 text \(byte 0xff at offset 0\)"
+
+
+def _directory(path):
+    path.mkdir()
+    return path, "is a directory, not a scenario file"
+
+
+def _huge(path):
+    with path.open("wb") as handle:
+        handle.truncate(100 * 1024 * 1024)  # sparse: 100 MB that take no disk
+    return path, r"104857600 bytes is too large for a scenario file \(at most 1048576\)"
+
+
+def _nul(path):
+    path.write_bytes(b"duration: 1\n\x00\n")
+    return path, r"not a text file \(it holds NUL bytes\)"
+
+
+def _unreadable(path):
+    if os.geteuid() == 0:
+        pytest.skip("root reads files whatever their mode")
+    path.write_text("duration: 1\n")
+    path.chmod(0)
+    return path, "cannot read: Permission denied"
+
+
+@pytest.mark.parametrize("make", [_binary, _directory, _huge, _nul, _unreadable])
+def test_a_file_that_is_no_scenario_exits_2_naming_the_file(tmp_path, capsys, make):
+    path, expected = make(tmp_path / "bad.yaml")
+    code = main(["run", str(path), "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith(f"mecanum-hil: error: {path}: ")
+    assert re.search(expected, lines[0]), lines[0]
+    assert not (tmp_path / "out").exists()
 
 
 def test_shipped_scenarios_validate():

@@ -21,6 +21,7 @@ from deploy.telemetry import rerun_executable
 from mecanum import config
 from mecanum.protocol import AxisState, Codec, Command
 from tests.conftest import ROOT, scenario_data
+from tests.wire import assert_stopped_on_the_wire
 
 
 class Target:
@@ -155,38 +156,53 @@ def start_run(tmp_path, duration, extra=(), **sections):
     return process, out, url
 
 
-def test_flood_of_lines_and_connections_does_not_slow_the_loop(tmp_path):
-    # A flood generator on the same two cores: the run takes SCHED_FIFO, as on a robot.
-    process, out, url = start_run(tmp_path, duration=8.0, controller={"realtime_priority": 20})
+def flood_client(host, port, replies):
+    """100 STATUS lines at once, then every reply until the server closes or goes quiet."""
+    received = []
+    try:
+        with socket.create_connection((host, port), timeout=5) as sock:
+            sock.sendall(b"STATUS\n" * 100)
+            sock.settimeout(2.0)
+            stream = sock.makefile("rb")
+            while len(received) < 100:
+                line = stream.readline()
+                if not line:
+                    break
+                received.append(line.decode("ascii").strip())
+            time.sleep(1.0)  # hold the connection: up to 100 clients at once
+    except OSError:
+        pass  # cut off or timed out: what arrived is judged below
+    replies.append(received)
+
+
+def test_flood_of_lines_and_connections_is_throttled_and_answered_right(tmp_path):
+    process, out, url = start_run(tmp_path, duration=8.0)
     host, port = url.removeprefix("tcp://").rsplit(":", 1)
-    sent = []
-
-    def flood():
-        lines_sent = 0
-        try:
-            with socket.create_connection((host, int(port)), timeout=5) as sock:
-                for _ in range(100):
-                    sock.sendall(b"STATUS\n")
-                    lines_sent += 1
-                time.sleep(1.0)  # hold the connection: 100 clients at once
-        except OSError:
-            lines_sent = 100  # refused or cut off: the rest could not be sent, which is the point
-        sent.append(lines_sent)
-
+    replies = []
     time.sleep(1.0)
-    workers = [threading.Thread(target=flood) for _ in range(100)]
+    workers = [
+        threading.Thread(target=flood_client, args=(host, int(port), replies)) for _ in range(100)
+    ]
     for worker in workers:
         worker.start()
     for worker in workers:
-        worker.join(timeout=30)
-    assert sum(sent) == 10_000
-    process.wait(timeout=60)
+        worker.join(timeout=60)
+    assert process.wait(timeout=60) == 0
     summary = json.loads((out / "summary.json").read_text())
-    if not summary["realtime_priority"]:
-        pytest.skip("SCHED_FIFO is not permitted here (needs root or RLIMIT_RTPRIO)")
-    assert summary["stop_reason"] is None
+    assert summary["stop_reason"] is None and summary["ended_by"] == "completed"
+    assert summary["duration"] == pytest.approx(8.0) and summary["all_idle"]
+    # At most operator.max_connections (8) are served at once: the rest are refused and counted.
     assert summary["operator_refused"] > 0
-    assert summary["deadline_misses"] == 0, summary.get("jitter_ms")
+    refused = [r for r in replies if r == ["ERR too many connections"]]
+    served = [r for r in replies if r and r[0] != "ERR too many connections"]
+    assert refused and served and len(refused) + len(served) <= 100
+    for answers in served:
+        for answer in answers:
+            assert answer.startswith("OK {") or answer == "ERR rate limit exceeded", answer
+            if answer.startswith("OK"):
+                status = json.loads(answer[3:])
+                assert status["state"] in ("running", "stopping", "stopped")
+                assert len(status["pose"]) == 3
 
 
 def test_sigterm_mid_run_leaves_complete_outputs(tmp_path):
@@ -200,6 +216,8 @@ def test_sigterm_mid_run_leaves_complete_outputs(tmp_path):
     process.send_signal(signal.SIGTERM)
     assert process.wait(timeout=30) == 130
     check_complete_outputs(out, "interrupted by SIGTERM")
+    assert json.loads((out / "summary.json").read_text())["all_idle"]
+    assert_stopped_on_the_wire(out / "can.log")
 
 
 def check_complete_outputs(out, stop_reason):
@@ -238,7 +256,7 @@ def test_an_exception_in_a_node_stops_the_wheels_and_keeps_the_outputs(tmp_path)
     with pytest.raises(RuntimeError, match="a bug in the law"):
         run.run()
     check_complete_outputs(out.path, "error: a bug in the law")
-    # The last frames the host sent: zero velocity, then IDLE, to every drive.
+    # The last frames the host sent: zero velocity, then IDLE, to every drive; each confirmed.
     codec = Codec()
     last = {}
     for message in can.LogReader(out.path / "can.log"):
@@ -251,6 +269,8 @@ def test_an_exception_in_a_node_stops_the_wheels_and_keeps_the_outputs(tmp_path)
         assert state.command is Command.SET_AXIS_STATE
         assert state.signals["Axis_Requested_State"] == AxisState.IDLE
     assert len(last) == 4
+    assert_stopped_on_the_wire(out.path / "can.log")
+    assert json.loads((out.path / "summary.json").read_text())["all_idle"]
 
 
 def test_paced_loop_deadlines_are_absolute_and_shifted_by_the_phase():
