@@ -52,7 +52,8 @@ def check_normal_end(out, duration=3.0):
 
 @pytest.mark.parametrize("runner", ["lockstep", "--realtime"])
 def test_a_run_that_reaches_its_end_stops_and_idles_every_drive(tmp_path, runner):
-    path = short_file(tmp_path)
+    # Wide safety bounds: a loaded test machine must not stop a real-time run by itself.
+    path = short_file(tmp_path, controller={"stale_periods": 100, "heartbeat_timeout": 2.0})
     out = tmp_path / "out"
     extra = [] if runner == "lockstep" else [runner]
     assert main(["run", str(path), "--out", str(out), "--no-noise", *extra]) == 0

@@ -276,6 +276,7 @@ def test_processes_run_over_loopback(tmp_path):
         settle_time=2.0,
         sigma={"initial": 0, "switches": [[2.0, 1], [4.0, 0]]},
         operator={"port": 0},
+        controller={"stale_periods": 100, "heartbeat_timeout": 2.0},  # a loaded machine's stalls
     )
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(data))

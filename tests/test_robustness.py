@@ -130,12 +130,18 @@ def test_serial_transport_over_a_pty():
         os.close(sub_fd)
 
 
+TOLERANT = {"stale_periods": 100, "heartbeat_timeout": 2.0}
+"""Safety bounds a loaded test machine cannot trip: these runs test behaviour, not timing."""
+
+
 def start_run(tmp_path, duration, extra=(), **sections):
+    """A --realtime run in a subprocess, its safety bounds wide (TOLERANT)."""
     data = scenario_data(
         duration=duration,
         settle_time=1.0,
         sigma={"initial": 0, "switches": [[3.0, 1]]},
         operator={"port": 0},
+        controller=TOLERANT,
         **sections,
     )
     path = tmp_path / "rt.yaml"
@@ -187,8 +193,9 @@ def test_flood_of_lines_and_connections_is_throttled_and_answered_right(tmp_path
         worker.start()
     for worker in workers:
         worker.join(timeout=60)
-    assert process.wait(timeout=60) == 0
+    code = process.wait(timeout=60)
     summary = json.loads((out / "summary.json").read_text())
+    assert code == 0, summary["stop_reason"]
     assert summary["stop_reason"] is None and summary["ended_by"] == "completed"
     assert summary["duration"] == pytest.approx(8.0) and summary["all_idle"]
     # At most operator.max_connections (8) are served at once: the rest are refused and counted.
