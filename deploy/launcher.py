@@ -29,7 +29,7 @@ from deploy.buses import TappedBus, open_bus, unique_channel
 from deploy.buslog import CAN_LOG, BusLog
 from deploy.faults import DriveSnapshot, NodeFaults
 from deploy.faults import wrap as wrap_faults
-from deploy.metrics import summarize
+from deploy.metrics import complete_run_summary, realtime_factor, summarize
 from deploy.outputs import BackgroundWriter, RunDirectory, TraceWriter
 from firmware_sim.node import FirmwareNode
 from mecanum import config
@@ -429,18 +429,18 @@ class InProcessRun:
                 "send_retries": counters.send_retries,
                 "bad_frames": dict(counters.bad_frames + self.firmware.bad_frames),
                 "wall_time": self.wall_time,
-                "realtime_factor": simulated / self.wall_time if self.wall_time > 0 else math.inf,
+                "realtime_factor": realtime_factor(simulated, self.wall_time),
                 "stop_reason": self.controller.stop_reason,
                 "stop_time": self.controller.stop_time,
                 **self.controller.shutdown_figures(),
                 "error": self.error,
                 "pids": {"controller": os.getpid(), "firmware": os.getpid()},
                 "operator_refused": sum(getattr(c, "refused", 0) for c in self.channels),
-                **self.timing.figures(),
+                **(self.timing.figures() if self.mode == "realtime" else {}),
                 "realtime_priority": self.realtime_priority,
             }
         )
-        return summary
+        return complete_run_summary(summary)
 
     def close(self) -> dict[str, Any]:
         """Flush and close every output; write summary.json. Safe to call twice."""

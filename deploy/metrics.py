@@ -54,6 +54,30 @@ def max_v2_jump(trace: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS) -> fl
     return float(np.max(np.abs(v2[switches] - v2[switches - 1])))
 
 
+RUN_SUMMARY_KEYS: tuple[str, ...] = (
+    "controller", "mode", "duration", "settle_time", "rms_position_error", "max_position_error",
+    "peak_wheel_speed", "peak_yaw_rate", "max_v2_jump", "energy", "switches",
+    "frames_tx", "frames_rx", "bus_load", "clipped_commands", "send_retries", "bad_frames",
+    "faults", "wall_time", "realtime_factor", "deadline_misses", "jitter_ms",
+    "realtime_priority", "stop_reason", "stop_time", "ended_by", "stop_commanded_at",
+    "idle_confirmed", "all_idle", "idle_latency", "error", "pids", "operator_refused",
+)  # fmt: skip
+"""The keys of every HIL run's summary.json, whatever the runner: one that does not apply to a
+runner (jitter in lockstep, faults without a faults section) is null, never absent."""
+
+
+def complete_run_summary(summary: dict[str, Any]) -> dict[str, Any]:
+    """``summary`` with every key of RUN_SUMMARY_KEYS, in that order, then any others."""
+    complete = {key: summary.get(key) for key in RUN_SUMMARY_KEYS}
+    complete.update((key, value) for key, value in summary.items() if key not in complete)
+    return complete
+
+
+def realtime_factor(simulated: float, wall_time: float) -> float | None:
+    """Simulated over wall time; None when no wall time was measured."""
+    return simulated / wall_time if wall_time > 0 else None
+
+
 def summarize(
     scenario: config.Scenario,
     trace: np.ndarray,

@@ -7,6 +7,7 @@ instant shared by processes on one machine), so their traces line up.
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -16,6 +17,8 @@ from typing import Any
 from controller.node import ControllerNode, NodeState
 from deploy.buses import TappedBus, open_bus
 from deploy.buslog import CAN_LOG, BusLog
+from deploy.faults import NodeFaults
+from deploy.faults import wrap as wrap_faults
 from deploy.launcher import (
     COLLECT_EVERY,
     NODE_COLUMNS,
@@ -37,6 +40,9 @@ log = logging.getLogger(__name__)
 PLANT_TRACE = "plant.csv"
 CONTROLLER_TRACE = "controller.csv"
 CONTROLLER_SUMMARY = "controller.json"
+FIRMWARE_SUMMARY = "firmware.json"
+NODE_FAULT_KEYS = ("controller_stopped_at", "last_command_at")
+"""The node-fault figures a controller process can know by itself."""
 
 
 def run_controller(
@@ -50,13 +56,15 @@ def run_controller(
     announce: Callable[[str], None] = log.info,
 ) -> dict[str, Any]:
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal."""
-    import json
-
-    use_realtime_priority(scenario.controller.realtime_priority)
+    realtime_priority = use_realtime_priority(scenario.controller.realtime_priority) is not None
     bus_log = BusLog(out.file(CAN_LOG))
     clock = {"t": 0.0}
+    faulty = wrap_faults(
+        open_bus(interface, channel), scenario.faults, lambda: clock["t"], "controller"
+    )
+    node_faults = NodeFaults(scenario.faults)
     bus = TappedBus(
-        open_bus(interface, channel),
+        faulty,
         on_send=lambda m: bus_log.record(m, clock["t"], rx=False),
         on_recv=lambda m: bus_log.record(m, clock["t"], rx=True),
     )
@@ -74,6 +82,8 @@ def run_controller(
 
     def step(t: float) -> bool:
         clock["t"] = t
+        if not node_faults.controller_alive(t):
+            return False  # the injected death of the controller: no stop, the watchdogs act
         row = node.step(t)
         if row is not None:
             writer.write((*row, t))
@@ -115,6 +125,8 @@ def run_controller(
             "clipped_commands": counters.clipped_commands,
             "send_retries": counters.send_retries,
             "bad_frames": dict(counters.bad_frames),
+            "fault_counts": dict(getattr(faulty, "counts", {})),
+            **node_faults.figures(node.last_command_at, node.stop_time),
             "bus_bits": bus_log.bits,
             "wall_time": wall,
             "simulated": node.tau,
@@ -123,6 +135,8 @@ def run_controller(
             **node.shutdown_figures(),
             "events": [e.as_dict() for e in node.supervisor.events],
             "interrupted": interrupted,
+            "operator_refused": sum(getattr(c, "refused", 0) for c in channels),
+            "realtime_priority": realtime_priority,
             **timing.figures(),
         }
         out.file(CONTROLLER_SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
@@ -140,8 +154,13 @@ def run_firmware(
     noise: bool = True,
     duration: float | None = None,
 ) -> None:
-    """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time)."""
-    bus = open_bus(interface, channel)
+    """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time).
+
+    With ``out``: the plant's true pose (plant.csv) and the node's counts (firmware.json).
+    """
+    clock = {"t": 0.0}
+    bus = wrap_faults(open_bus(interface, channel), scenario.faults, lambda: clock["t"], "firmware")
+    node_faults = NodeFaults(scenario.faults)
     node = FirmwareNode(scenario, bus, noise=noise)
     start = time.monotonic() if start_at is None else start_at
     plant_file = out.file(PLANT_TRACE).open("w", newline="") if out else None
@@ -152,6 +171,9 @@ def run_firmware(
     tick = max(scenario.drive.physics_step, 0.001)
 
     def step(t: float) -> bool:
+        clock["t"] = t
+        if not node_faults.firmware_alive(t) and not node.silent:
+            node.silence()
         node.step(t)
         if plant is not None and node.ticks % sample_every < max(1, round(tick / node.dt)):
             plant.writerow((repr(t), *map(repr, node.plant.pose)))
@@ -166,6 +188,15 @@ def run_firmware(
         if plant_file is not None:
             plant_file.close()
         bus.shutdown()
+        if out is not None:
+            figures = {
+                "frames_tx": node.frames_tx,
+                "frames_rx": node.frames_rx,
+                "bad_frames": dict(node.bad_frames),
+                "fault_counts": dict(getattr(bus, "counts", {})),
+                "firmware_stopped_at": node_faults.firmware_stopped_at,
+            }
+            out.file(FIRMWARE_SUMMARY).write_text(json.dumps(figures, indent=2) + "\n")
 
 
 def read_plant(path: Path) -> list[tuple[float, float, float, float]]:

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +23,17 @@ import numpy as np
 from controller.node import SHUTDOWN_KEYS
 from deploy.buses import open_bus, unique_channel
 from deploy.buslog import CAN_LOG, BusLog
+from deploy.faults import SETTLE_AFTER_STOP
 from deploy.launcher import HIL_COLUMNS, NODE_COLUMNS
-from deploy.metrics import summarize
-from deploy.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, PLANT_TRACE, read_plant
+from deploy.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.nodes import (
+    CONTROLLER_SUMMARY,
+    CONTROLLER_TRACE,
+    FIRMWARE_SUMMARY,
+    NODE_FAULT_KEYS,
+    PLANT_TRACE,
+    read_plant,
+)
 from deploy.outputs import FIGURE, RunDirectory, read_trace
 from mecanum import config
 from mecanum.errors import MecanumHilError
@@ -95,6 +104,10 @@ def run_processes(
         controller.wait(timeout=10)
         raise
     finally:
+        faults = scenario.faults
+        if faults is not None and faults.controller_stop_at is not None:
+            # A controller that died: the drives go on until their watchdogs have stopped them.
+            time.sleep((scenario.drive.watchdog_timeout or 0.0) + SETTLE_AFTER_STOP)
         firmware.send_signal(signal.SIGTERM)
         try:
             firmware.wait(timeout=10)
@@ -121,6 +134,8 @@ def _merge(
         raise MecanumHilError(f"{CONTROLLER_TRACE}: unexpected columns")
     plant = np.array(read_plant(out.file(PLANT_TRACE)))
     node_summary = json.loads(out.file(CONTROLLER_SUMMARY).read_text())
+    firmware_file = out.file(FIRMWARE_SUMMARY)
+    firmware = json.loads(firmware_file.read_text()) if firmware_file.is_file() else {}
     t_node = rows[:, columns.index("t_node")] if rows.size else np.empty(0)
     truth = (
         np.column_stack([np.interp(t_node, plant[:, 0], plant[:, i]) for i in (1, 2, 3)])
@@ -154,22 +169,37 @@ def _merge(
     )
     summary["switches"] = node_summary["events"]
     elapsed = float(t_node[-1]) if t_node.size else wall
+    bad_frames = Counter(node_summary["bad_frames"]) + Counter(firmware.get("bad_frames", {}))
     summary.update(
         {
-            "frames_tx": node_summary["frames_tx"],
-            "frames_rx": node_summary["frames_rx"],
+            "frames_tx": node_summary["frames_tx"] + firmware.get("frames_tx", 0),
+            "frames_rx": node_summary["frames_rx"] + firmware.get("frames_rx", 0),
             "bus_load": bus_log.bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
             "deadline_misses": node_summary["deadline_misses"],
             "jitter_ms": node_summary.get("jitter_ms"),
+            "realtime_priority": node_summary["realtime_priority"],
             "clipped_commands": node_summary["clipped_commands"],
-            "bad_frames": node_summary["bad_frames"],
+            "send_retries": node_summary["send_retries"],
+            "bad_frames": dict(bad_frames),
             "wall_time": wall,
-            "realtime_factor": node_summary["simulated"] / wall if wall > 0 else 0.0,
+            "realtime_factor": realtime_factor(node_summary["simulated"], wall),
             "stop_reason": node_summary["stop_reason"],
             "stop_time": node_summary["stop_time"],
             **{key: node_summary[key] for key in SHUTDOWN_KEYS},
+            "operator_refused": node_summary["operator_refused"],
             "pids": pids,
         }
     )
+    if scenario.faults is not None:
+        # Each process wrapped its own bus: the controller's frames go to the drives, and back.
+        summary["faults"] = {
+            "bus": {
+                "to_drives": node_summary["fault_counts"],
+                "to_host": firmware.get("fault_counts", {}),
+            },
+            **{key: node_summary.get(key) for key in NODE_FAULT_KEYS},
+            "firmware_stopped_at": firmware.get("firmware_stopped_at"),
+        }
+    summary = complete_run_summary(summary)
     out.write_summary(summary)
     return summary

@@ -40,6 +40,15 @@ BASE: dict[str, Any] = {
 }
 
 
+LOADED_MACHINE: dict[str, Any] = {
+    "controller": {"rate_hz": 100, "stale_periods": 100, "heartbeat_timeout": 2.0},
+    "drive": {"watchdog_timeout": 2.0},
+}
+"""Safety bounds a loaded test machine cannot trip, for real-time runs that test behaviour (the
+end of a run, signals, the operator channel), not timing: the bounds themselves are tested in
+lockstep."""
+
+
 def scenario_data(**overrides: Any) -> dict[str, Any]:
     """A deep copy of BASE with top-level sections replaced."""
     data = copy.deepcopy(BASE)

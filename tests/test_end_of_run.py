@@ -12,7 +12,7 @@ from deploy.launcher import InProcessRun
 from deploy.outputs import RunDirectory, read_trace
 from mecanum import config
 from mecanum.errors import StartupError
-from tests.conftest import scenario_data
+from tests.conftest import LOADED_MACHINE, scenario_data
 from tests.wire import assert_stopped_on_the_wire, drive_ends
 
 WHEEL_COLUMNS = [f"wheel_{key}" for key in ("fl", "fr", "rr", "rl")]
@@ -52,8 +52,7 @@ def check_normal_end(out, duration=3.0):
 
 @pytest.mark.parametrize("runner", ["lockstep", "--realtime"])
 def test_a_run_that_reaches_its_end_stops_and_idles_every_drive(tmp_path, runner):
-    # Wide safety bounds: a loaded test machine must not stop a real-time run by itself.
-    path = short_file(tmp_path, controller={"stale_periods": 100, "heartbeat_timeout": 2.0})
+    path = short_file(tmp_path, **LOADED_MACHINE)
     out = tmp_path / "out"
     extra = [] if runner == "lockstep" else [runner]
     assert main(["run", str(path), "--out", str(out), "--no-noise", *extra]) == 0

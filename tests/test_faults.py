@@ -1,16 +1,21 @@
 """Fault injection on python-can's virtual bus, and what the stack does under it."""
 
+import json
+
 import can
 import numpy as np
 import pytest
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from deploy.buses import open_bus, unique_channel
+from deploy.cli import main
 from deploy.faults import FaultyBus
 from deploy.launcher import InProcessRun
+from deploy.metrics import RUN_SUMMARY_KEYS
 from mecanum import config
-from tests.conftest import scenario_data
+from tests.conftest import LOADED_MACHINE, scenario_data
 
 
 class Clock:
@@ -200,3 +205,23 @@ def test_any_frames_on_the_bus_are_handled_without_an_exception(running_pair, ba
     run.step()  # both nodes drain the bus: nothing may escape
     reason = run.controller.stop_reason
     assert reason is None or reason.startswith(("drive node", "stale encoder data"))
+
+
+def test_faults_act_in_both_processes_of_a_processes_run(tmp_path):
+    data = scenario_data(
+        duration=4.0,
+        settle_time=1.0,
+        sigma={"initial": 0, "switches": []},
+        operator={"port": 0},
+        **LOADED_MACHINE,
+        faults={"seed": 1, "drop_rate": 0.05},
+    )
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--processes"]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    bus = summary["faults"]["bus"]
+    assert bus["to_drives"]["dropped"] > 0 and bus["to_host"]["dropped"] > 0
+    assert summary["all_idle"] and summary["stop_reason"] is None
+    # The same keys as a lockstep run's summary, in the same order.
+    assert list(summary)[: len(RUN_SUMMARY_KEYS)] == list(RUN_SUMMARY_KEYS)

@@ -20,7 +20,7 @@ from mecanum import config
 from mecanum.errors import StartupError
 from mecanum.kinematics import WHEELS
 from mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling
-from tests.conftest import CONFIG, ROOT, scenario_data
+from tests.conftest import CONFIG, LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
 DBC_NAME = "odrive_cansimple.dbc"
@@ -276,7 +276,7 @@ def test_processes_run_over_loopback(tmp_path):
         settle_time=2.0,
         sigma={"initial": 0, "switches": [[2.0, 1], [4.0, 0]]},
         operator={"port": 0},
-        controller={"stale_periods": 100, "heartbeat_timeout": 2.0},  # a loaded machine's stalls
+        **LOADED_MACHINE,
     )
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(data))

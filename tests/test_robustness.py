@@ -20,7 +20,7 @@ from deploy.outputs import RunDirectory, read_trace
 from deploy.telemetry import rerun_executable
 from mecanum import config
 from mecanum.protocol import AxisState, Codec, Command
-from tests.conftest import ROOT, scenario_data
+from tests.conftest import LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
 
@@ -130,19 +130,14 @@ def test_serial_transport_over_a_pty():
         os.close(sub_fd)
 
 
-TOLERANT = {"stale_periods": 100, "heartbeat_timeout": 2.0}
-"""Safety bounds a loaded test machine cannot trip: these runs test behaviour, not timing."""
-
-
 def start_run(tmp_path, duration, extra=(), **sections):
-    """A --realtime run in a subprocess, its safety bounds wide (TOLERANT)."""
+    """A --realtime run in a subprocess, with safety bounds a loaded machine cannot trip."""
     data = scenario_data(
         duration=duration,
         settle_time=1.0,
         sigma={"initial": 0, "switches": [[3.0, 1]]},
         operator={"port": 0},
-        controller=TOLERANT,
-        **sections,
+        **{**LOADED_MACHINE, **sections},
     )
     path = tmp_path / "rt.yaml"
     path.write_text(yaml.safe_dump(data))
