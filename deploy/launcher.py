@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
@@ -200,41 +200,56 @@ class InProcessRun:
         viewer: str = "none",
         realtime_priority: int | None = None,
     ) -> None:
-        from deploy.operator import start_channels
+        from deploy.operator import close_channels, start_channels
 
-        self._previous_scheduler = use_realtime_priority(realtime_priority)
-        self.realtime_priority = self._previous_scheduler is not None
         self.scenario = scenario
         self.out = out
         self.channel = channel or unique_channel()
         self.clock = 0.0
-        self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
-        faults = scenario.faults
-        clock = self._now
-        self.firmware_bus = wrap_faults(self._bus(to_host=True), faults, clock, "firmware")
-        self.controller_bus = wrap_faults(self._bus(to_host=False), faults, clock, "controller")
-        self.node_faults = NodeFaults(faults)
-        self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
-        self.controller = ControllerNode(scenario, self.controller_bus)
-        self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
-        self.telemetry = None
-        if out is not None:
-            from deploy.telemetry import RECORDING, Telemetry
-
-            self.telemetry = Telemetry(
-                out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
-            )
-        sinks = [sink for sink in (self.trace, self.telemetry) if sink is not None]
-        self.writer = BackgroundWriter(sinks)
         self.rows: list[tuple[float, ...]] = []
         self.timing = LoopTiming()
         self.steps = 0
         self.wall_time = 0.0
         self.mode = "lockstep"
         self.error: str | None = None
-        self.channels = (
-            start_channels(self.controller, scenario.operator, operator_port) if operator else []
-        )
+        # Acquired in one order, released in reverse if any step fails (a busy operator port
+        # must not leave buses, files or SCHED_FIFO behind); close() releases them after a run.
+        with ExitStack() as undo:
+            # First, so that the threads started below inherit the policy (see the function).
+            self._previous_scheduler = use_realtime_priority(realtime_priority)
+            self.realtime_priority = self._previous_scheduler is not None
+            undo.callback(restore_priority, self._previous_scheduler)
+            self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
+            if self.bus_log is not None:
+                undo.callback(self.bus_log.close)
+            faults = scenario.faults
+            clock = self._now
+            self.firmware_bus = wrap_faults(self._bus(to_host=True), faults, clock, "firmware")
+            undo.callback(self.firmware_bus.shutdown)
+            self.controller_bus = wrap_faults(self._bus(to_host=False), faults, clock, "controller")
+            undo.callback(self.controller_bus.shutdown)
+            self.node_faults = NodeFaults(faults)
+            self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
+            self.controller = ControllerNode(scenario, self.controller_bus)
+            self.channels = (
+                start_channels(self.controller, scenario.operator, operator_port)
+                if operator
+                else []
+            )
+            undo.callback(close_channels, self.channels)
+            self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
+            if self.trace is not None:
+                undo.callback(self.trace.close)
+            self.telemetry = None
+            if out is not None:
+                from deploy.telemetry import RECORDING, Telemetry
+
+                self.telemetry = Telemetry(
+                    out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
+                )
+            sinks = [sink for sink in (self.trace, self.telemetry) if sink is not None]
+            self.writer = BackgroundWriter(sinks)
+            undo.pop_all()
         self._closed = False
 
     @property

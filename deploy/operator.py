@@ -126,12 +126,13 @@ class OperatorServer:
         family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
         self.listener = socket.socket(family, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        port = settings.port if port is None else port
         try:
-            self.listener.bind((settings.host, settings.port if port is None else port))
+            self.listener.bind((settings.host, port))
         except OSError as exc:
             self.listener.close()
             raise ConfigError(
-                f"operator.port: cannot listen on {settings.host}:{settings.port}: {exc.strerror}"
+                f"operator.port: cannot listen on {settings.host}:{port}: {exc.strerror}"
             ) from None
         self.listener.listen(64)
         self.listener.setblocking(False)
@@ -298,10 +299,14 @@ def start_channels(
 ) -> list[Any]:
     """Start the configured transports; returns objects with close()."""
     channels: list[Any] = []
-    if settings.enabled:
-        channels.append(OperatorServer(target, settings, port).start())
-    if settings.serial_url:
-        channels.append(SerialChannel(target, settings.serial_url, settings.token).start())
+    try:
+        if settings.enabled:
+            channels.append(OperatorServer(target, settings, port).start())
+        if settings.serial_url:
+            channels.append(SerialChannel(target, settings.serial_url, settings.token).start())
+    except BaseException:
+        close_channels(channels)  # a serial link that fails must not leave the TCP server up
+        raise
     return channels
 
 

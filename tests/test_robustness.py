@@ -13,6 +13,7 @@ import can
 import numpy as np
 import pytest
 import yaml
+from can.interfaces.virtual import channels as virtual_channels
 
 from deploy.launcher import InProcessRun, paced_loop
 from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
@@ -286,3 +287,23 @@ def test_paced_loop_deadlines_are_absolute_and_shifted_by_the_phase():
     assert paced_loop(0.002, start, step, phase=0.001) == 6
     # A step never runs before its deadline (it may run later on a loaded machine).
     assert all(t >= 0.001 + k * 0.002 - 1e-9 for k, t in enumerate(times))
+
+
+def test_a_busy_operator_port_releases_what_the_run_had_acquired(tmp_path):
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    holder.listen(1)
+    busy = holder.getsockname()[1]
+    try:
+        data = scenario_data(duration=2.0, settle_time=1.0, sigma={"initial": 0, "switches": []})
+        out = RunDirectory(tmp_path / "out")
+        out.begin()
+        before = {t.name for t in threading.enumerate()}
+        with pytest.raises(config.ConfigError, match=rf"operator.port: cannot listen on .*{busy}"):
+            InProcessRun(config.validate(data), out, operator_port=busy, channel="busy-port-run")
+        assert {t.name for t in threading.enumerate()} == before
+        # Both ends of the run's virtual bus were shut down: python-can dropped the channel.
+        assert "busy-port-run" not in virtual_channels
+        assert (out.path / "can.log").read_text() == ""
+    finally:
+        holder.close()
