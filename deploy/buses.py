@@ -42,15 +42,12 @@ class TappedBus(can.BusABC):  # type: ignore[misc]
         self.inner.send(msg, timeout)
         self.on_send(msg)
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        # Straight to the inner bus: one layer of python-can's recv machinery, not two.
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # python-can's contract: BusABC.recv applies this bus's filters (set_filters works).
         message = self.inner.recv(timeout)
         if message is not None and self.on_recv is not None:
             self.on_recv(message)
-        return message
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True
+        return message, False
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -87,12 +87,10 @@ class FaultyBus(can.BusABC):  # type: ignore[misc]
             _, _, frame = heapq.heappop(self._pending)
             self.inner.send(frame)
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        self._release(self.clock())
-        return self.inner.recv(timeout)
-
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True
+        # python-can's contract: BusABC.recv applies this bus's filters (set_filters works).
+        self._release(self.clock())
+        return self.inner.recv(timeout), False
 
     def shutdown(self) -> None:
         super().shutdown()

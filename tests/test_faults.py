@@ -9,7 +9,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deploy.buses import open_bus, unique_channel
+from deploy.buses import TappedBus, open_bus, unique_channel
 from deploy.cli import main
 from deploy.faults import FaultyBus
 from deploy.launcher import InProcessRun
@@ -225,3 +225,27 @@ def test_faults_act_in_both_processes_of_a_processes_run(tmp_path):
     assert summary["all_idle"] and summary["stop_reason"] is None
     # The same keys as a lockstep run's summary, in the same order.
     assert list(summary)[: len(RUN_SUMMARY_KEYS)] == list(RUN_SUMMARY_KEYS)
+
+
+@pytest.mark.parametrize("wrapper", ["tap", "faults"])
+def test_filters_set_on_a_wrapper_apply_to_what_it_receives(wrapper):
+    channel = unique_channel()
+    sender, inner = open_bus("virtual", channel), open_bus("virtual", channel)
+    tapped = []
+    if wrapper == "tap":
+        bus = TappedBus(inner, on_send=tapped.append, on_recv=tapped.append)
+    else:
+        bus = FaultyBus(inner, config.Faults(seed=0), lambda: 0.0)
+    try:
+        bus.set_filters([{"can_id": 0x009, "can_mask": 0x01F, "extended": False}])
+        for can_id in (0x001, 0x009, 0x029, 0x021):
+            sender.send(can.Message(arbitration_id=can_id, data=bytes(8), is_extended_id=False))
+        received = []
+        while (message := bus.recv(timeout=0.05)) is not None:
+            received.append(message.arbitration_id)
+        assert received == [0x009, 0x029]
+        if wrapper == "tap":  # the tap sees every frame, as the bus log must
+            assert [m.arbitration_id for m in tapped] == [0x001, 0x009, 0x029, 0x021]
+    finally:
+        sender.shutdown()
+        bus.shutdown()
