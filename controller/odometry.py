@@ -5,9 +5,7 @@ Position increments (not velocities) are integrated, so a lost encoder frame los
 
 from __future__ import annotations
 
-import math
-
-from mecanum.kinematics import Geometry, forward
+from mecanum.kinematics import Geometry, advance_pose
 
 
 class Odometry:
@@ -23,18 +21,14 @@ class Odometry:
         last, self._last = self._last, angles
         if last is None:
             return self.pose
-        dx, dy, dtheta = forward(
+        self.x, self.y, self.theta = advance_pose(
             self.geometry,
+            (self.x, self.y, self.theta),
             angles[0] - last[0],
             angles[1] - last[1],
             angles[2] - last[2],
             angles[3] - last[3],
         )
-        heading = self.theta + 0.5 * dtheta
-        c, s = math.cos(heading), math.sin(heading)
-        self.x += dx * c - dy * s
-        self.y += dx * s + dy * c
-        self.theta += dtheta
         return self.pose
 
     @property

@@ -6,9 +6,7 @@ recorded for the trace and never sent to the controller.
 
 from __future__ import annotations
 
-import math
-
-from mecanum.kinematics import Geometry, forward
+from mecanum.kinematics import Geometry, advance_pose
 
 
 class Plant:
@@ -20,12 +18,10 @@ class Plant:
 
     def advance(self, wheels: tuple[float, float, float, float], dt: float) -> None:
         """Move by the twist of ``wheels`` [rad/s] over dt [s]."""
-        vx, vy, wz = forward(self.geometry, *wheels)
-        heading = self.theta + 0.5 * wz * dt
-        c, s = math.cos(heading), math.sin(heading)
-        self.x += (vx * c - vy * s) * dt
-        self.y += (vx * s + vy * c) * dt
-        self.theta += wz * dt
+        fl, fr, rr, rl = wheels
+        self.x, self.y, self.theta = advance_pose(
+            self.geometry, (self.x, self.y, self.theta), fl * dt, fr * dt, rr * dt, rl * dt
+        )
 
     @property
     def pose(self) -> tuple[float, float, float]:

@@ -65,6 +65,27 @@ def forward(
     )
 
 
+def advance_pose(
+    geometry: Geometry,
+    pose: tuple[float, float, float],
+    fl: float,
+    fr: float,
+    rr: float,
+    rl: float,
+) -> tuple[float, float, float]:
+    """The pose (x [m], y [m], theta [rad]) after wheel angle increments (FL, FR, RR, RL) [rad].
+
+    The forward kinematics of the increments is the body displacement; it is rotated into the
+    world at the mid-step heading (eq. 4w, integrated over one step). Odometry and the plant both
+    move by this one function.
+    """
+    dx, dy, dtheta = forward(geometry, fl, fr, rr, rl)
+    x, y, theta = pose
+    heading = theta + 0.5 * dtheta
+    c, s = math.cos(heading), math.sin(heading)
+    return x + dx * c - dy * s, y + dx * s + dy * c, theta + dtheta
+
+
 def body_to_world(theta: float, vx: float, vy: float) -> tuple[float, float]:
     """Rotate a body-frame velocity into the world frame [m/s] (eq. 4w)."""
     c, s = math.cos(theta), math.sin(theta)

@@ -4,7 +4,16 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mecanum.kinematics import WHEELS, Geometry, Wheel, body_to_world, forward, inverse, wrap_angle
+from mecanum.kinematics import (
+    WHEELS,
+    Geometry,
+    Wheel,
+    advance_pose,
+    body_to_world,
+    forward,
+    inverse,
+    wrap_angle,
+)
 
 GEOMETRY = Geometry(wheel_radius=0.05, k=0.35)
 speeds = st.floats(-5.0, 5.0, allow_nan=False)
@@ -45,3 +54,21 @@ def test_wrap_angle_edges():
 
 def test_body_to_world_rotates_counter_clockwise():
     assert np.allclose(body_to_world(math.pi / 2, 1.0, 0.0), (0.0, 1.0), atol=1e-12)
+
+
+twists = st.floats(-2.0, 2.0, allow_nan=False)
+
+
+@given(twists, twists, st.floats(0.1, 2.0), st.floats(-math.pi, math.pi))
+def test_advance_pose_follows_the_arc_of_a_constant_twist(vx, vy, w, theta0):
+    """Steps of advance_pose against the closed-form arc of a constant body twist (eq. 4w)."""
+    steps, duration = 1000, 1.0
+    increments = [speed * duration / steps for speed in inverse(GEOMETRY, vx, vy, w)]
+    pose = (0.3, -0.2, theta0)
+    for _ in range(steps):
+        pose = advance_pose(GEOMETRY, pose, *increments)
+    theta = theta0 + w * duration
+    sin_change, cos_change = math.sin(theta) - math.sin(theta0), math.cos(theta) - math.cos(theta0)
+    x = 0.3 + (vx * sin_change + vy * cos_change) / w
+    y = -0.2 + (-vx * cos_change + vy * sin_change) / w
+    assert np.allclose(pose, (x, y, theta), atol=1e-6)
