@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from controller.form import ModelForm
 from controller.generic import compile_system
@@ -152,9 +155,13 @@ def bench_node_period(scenario: config.Scenario, periods: int) -> dict[str, Any]
     return result
 
 
-def _at_rate(scenario: config.Scenario, rate: float, duration: float) -> config.Scenario:
-    """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz)."""
+def _at_rate(
+    scenario: config.Scenario, rate: float, duration: float, priority: int | None = None
+) -> config.Scenario:
+    """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz);
+    ``priority``: the SCHED_FIFO priority of its real-time runs."""
     data = scenario.model_dump(mode="python")
+    data["controller"]["realtime_priority"] = priority
     data["duration"] = duration
     data["settle_time"] = min(scenario.settle_time, duration / 2)
     data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= duration]
@@ -180,19 +187,43 @@ def bench_lockstep(
     return results
 
 
+def realtime_run(
+    scenario: config.Scenario, out: Path, stress: Callable[[str], object] | None = None
+) -> dict[str, Any]:
+    """One --realtime run of ``scenario`` (its file written into ``out``), as the CLI runs it.
+
+    ``stress(operator_url)``: started once the operator channel is announced (the stress bench).
+    """
+    from deploy.outputs import RunDirectory
+    from deploy.processes import run_realtime
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "scenario.yaml"
+    path.write_text(yaml.safe_dump(scenario.model_dump(mode="json")), encoding="utf-8")
+    directory = RunDirectory(out / "run")
+    directory.begin()
+
+    def announce(text: str) -> None:
+        if stress is not None and text.startswith("operator channel on "):
+            stress(text.split()[-1])
+
+    return run_realtime(scenario, path, directory, noise=False, operator_port=0, announce=announce)
+
+
 def bench_realtime(
     scenario: config.Scenario, rates: list[float], duration: float, priority: int | None = None
 ) -> dict[str, Any]:
     results = {}
     for rate in rates:
-        at_rate = _at_rate(scenario, rate, duration)
-        run = InProcessRun(at_rate, None, noise=False, operator=False, realtime_priority=priority)
-        summary = run.run(realtime=True)
+        at_rate = _at_rate(scenario, rate, duration, priority)
+        with tempfile.TemporaryDirectory(prefix="mecanum-bench-") as tmp:
+            summary = realtime_run(at_rate, Path(tmp))
         results[f"{rate:g}"] = {
             "jitter_ms": summary.get("jitter_ms"),
             "deadline_misses": summary["deadline_misses"],
             "stop_reason": summary["stop_reason"],
             "realtime_priority": summary["realtime_priority"],
+            "memory_locked": summary["memory_locked"],
         }
     return results
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import uuid
 from collections.abc import Callable
 from typing import Any
@@ -52,3 +53,28 @@ class TappedBus(can.BusABC):  # type: ignore[misc]
     def shutdown(self) -> None:
         super().shutdown()
         self.inner.shutdown()
+
+
+class LoopbackServer:
+    """python-can-remote's server on 127.0.0.1, an ephemeral port, a private virtual channel."""
+
+    def __init__(self) -> None:
+        import logging
+
+        from can_remote.server import RemoteServer
+
+        logging.getLogger("can_remote").setLevel(logging.WARNING)
+        self.channel = unique_channel()
+        """The virtual channel behind the server: a bus of this process can join it."""
+        self.server = RemoteServer(
+            host="127.0.0.1", port=0, interface="virtual", channel=self.channel
+        )
+        self.url = f"ws://127.0.0.1:{self.server.server_port}/"
+        self.thread = threading.Thread(
+            target=self.server.serve_forever, name="can-remote", daemon=True
+        )
+        self.thread.start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()

@@ -90,12 +90,29 @@ def _run(args: argparse.Namespace) -> int:
     from deploy.progress import progress_bar
 
     scenario = config.load(args.config)
+    if (args.processes or args.realtime) and args.viewer != "none":
+        raise config.ConfigError(
+            f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
+            "run.rrd when it ends (open it with rerun)"
+        )
     out = RunDirectory(args.out)
     out.begin()
+    telemetry = None
     if args.processes:
         from deploy.processes import run_processes
 
         summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
+    elif args.realtime:
+        from deploy.processes import run_realtime
+
+        summary = run_realtime(
+            scenario,
+            Path(args.config),
+            out,
+            noise=not args.no_noise,
+            operator_port=args.operator_port,
+            announce=lambda text: print(text, file=sys.stderr, flush=True),
+        )
     else:
         run = InProcessRun(
             scenario,
@@ -103,18 +120,16 @@ def _run(args: argparse.Namespace) -> int:
             noise=not args.no_noise,
             operator_port=args.operator_port,
             viewer=args.viewer,
-            realtime_priority=scenario.controller.realtime_priority if args.realtime else None,
         )
+        telemetry = run.telemetry
         if run.operator_url:
             print(f"operator channel on {run.operator_url}", file=sys.stderr)
-        if run.telemetry is not None and run.telemetry.url:
-            print(f"viewer at {run.telemetry.url}", file=sys.stderr)
-        label = f"run {Path(args.config).name}" + (" (real time)" if args.realtime else "")
-        with progress_bar(scenario.duration, label) as update:
-            summary = run.run(realtime=args.realtime, progress=update)
+        if telemetry is not None and telemetry.url:
+            print(f"viewer at {telemetry.url}", file=sys.stderr)
+        with progress_bar(scenario.duration, f"run {Path(args.config).name}") as update:
+            summary = run.run(progress=update)
     _print_run(summary, out.path)
-    if not args.processes:
-        _hold_viewer(run.telemetry)
+    _hold_viewer(telemetry)
     return 0 if summary.get("stop_reason") is None else 1
 
 
@@ -148,6 +163,9 @@ def _controller(args: argparse.Namespace) -> int:
         args.start_at,
         args.operator_port,
         announce=lambda text: print(text, file=sys.stderr, flush=True),
+        # One side of run --processes: that run logs the bus and records the merged trace.
+        recording=not args.part_of_run,
+        bus_log=not args.part_of_run,
     )
     if summary["stop_reason"]:
         print(f"stopped: {summary['stop_reason']}", file=sys.stderr)
@@ -166,7 +184,22 @@ def _firmware(args: argparse.Namespace) -> int:
         out.path.mkdir(parents=True, exist_ok=True)
     interface = args.interface or scenario.bus.interface
     channel = args.channel or scenario.bus.channel
-    run_firmware(scenario, interface, channel, out, args.start_at, not args.no_noise, args.duration)
+    serve = None
+    if args.serve:
+
+        def serve(url: str) -> None:
+            print(f"bus server on {url}", flush=True)
+
+    run_firmware(
+        scenario,
+        interface,
+        channel,
+        out,
+        args.start_at,
+        not args.no_noise,
+        args.duration,
+        serve=serve,
+    )
     return 0
 
 
@@ -311,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     controller.add_argument(
         "--operator-port", type=int, default=None, help="override operator.port"
     )
+    controller.add_argument("--part-of-run", action="store_true", help=argparse.SUPPRESS)
     controller.set_defaults(handler=_controller)
 
     firmware = commands.add_parser(
@@ -321,6 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
     firmware.add_argument("--out", help="directory for plant.csv (the true pose)")
     firmware.add_argument("--no-noise", action="store_true")
     firmware.add_argument("--duration", type=float, help="stop after this many seconds")
+    firmware.add_argument(
+        "--serve",
+        action="store_true",
+        help="host the bus: a python-can-remote server on 127.0.0.1 (its URL is printed)",
+    )
     firmware.set_defaults(handler=_firmware)
 
     operator = commands.add_parser("operator", help="send a command to a running controller")

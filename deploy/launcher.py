@@ -42,8 +42,6 @@ NODE_COLUMNS: tuple[str, ...] = (*RECORD_COLUMNS, "t_node")
 HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *TRUTH_COLUMNS)
 
 
-REALTIME_SWITCH_INTERVAL = 0.0005
-"""GIL switch interval during real-time runs [s]."""
 COLLECT_EVERY = 0.1
 """How often a real-time loop collects its young garbage [s]: often enough that one pass stays
 far below a 1 kHz period (at 1 s a pass took 0.4 ms)."""
@@ -68,6 +66,24 @@ def use_realtime_priority(priority: int | None) -> SchedulerState | None:
         log.warning("controller.realtime_priority %d not applied: %s", priority, exc)
         return None
     return previous
+
+
+def lock_memory() -> bool:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is swapped out or faulted in
+    from disk in the middle of a period. Needs root or a large RLIMIT_MEMLOCK; returns whether
+    it was applied."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if name is None or not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(name, use_errno=True)
+    mcl_current, mcl_future = 1, 2
+    if libc.mlockall(mcl_current | mcl_future) != 0:
+        log.info("memory not locked: %s", os.strerror(ctypes.get_errno()))
+        return False
+    return True
 
 
 def restore_priority(previous: SchedulerState | None) -> None:
@@ -124,25 +140,33 @@ def paced_loop(
     timing: LoopTiming | None = None,
     collect_every: float | None = None,
     phase: float = 0.0,
+    idle: Callable[[float], None] | None = None,
 ) -> int:
     """Call ``step(t)`` every ``period`` [s] from monotonic ``start`` until it returns False.
 
     Deadlines are absolute (no drift), at ``start + phase + k * period``; t is counted from
     ``start``. A step that ends after the next deadline is a miss. With ``collect_every`` [s],
-    young garbage is collected that often, in a period's slack. Returns the number of steps.
+    young garbage is collected that often, in a period's slack. ``idle(deadline)`` fills the
+    wait before each deadline (it must return by then; default: sleep). A loop that starts
+    after ``start`` begins at the next deadline (a node that was not yet running has nothing
+    to catch up). Returns the number of steps.
     """
     gc_every = max(1, round(collect_every / period)) if collect_every else 0
-    k = 0
+    late = time.monotonic() - (start + phase)
+    first = k = math.floor(late / period) + 1 if late > 0 else 0
     while True:
         deadline = start + phase + k * period
-        delay = deadline - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+        if idle is not None:
+            idle(deadline)
+        else:
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
         now = time.monotonic()
         if timing is not None:
             timing.jitter.append(now - deadline)
         if not step(now - start):
-            return k + 1
+            return k + 1 - first
         finished = time.monotonic()
         if timing is not None and finished > deadline + period:
             timing.deadline_misses += 1
@@ -198,7 +222,6 @@ class InProcessRun:
         operator: bool = True,
         operator_port: int | None = None,
         viewer: str = "none",
-        realtime_priority: int | None = None,
     ) -> None:
         from deploy.operator import close_channels, start_channels
 
@@ -207,7 +230,6 @@ class InProcessRun:
         self.channel = channel or unique_channel()
         self.clock = 0.0
         self.rows: list[tuple[float, ...]] = []
-        self.timing = LoopTiming()
         self.steps = 0
         self.wall_time = 0.0
         self.mode = "lockstep"
@@ -215,10 +237,6 @@ class InProcessRun:
         # Acquired in one order, released in reverse if any step fails (a busy operator port
         # must not leave buses, files or SCHED_FIFO behind); close() releases them after a run.
         with ExitStack() as undo:
-            # First, so that the threads started below inherit the policy (see the function).
-            self._previous_scheduler = use_realtime_priority(realtime_priority)
-            self.realtime_priority = self._previous_scheduler is not None
-            undo.callback(restore_priority, self._previous_scheduler)
             self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
             if self.bus_log is not None:
                 undo.callback(self.bus_log.close)
@@ -313,26 +331,20 @@ class InProcessRun:
         self._step_controller(t)
         self.steps += 1
 
-    def run(
-        self, realtime: bool = False, progress: Callable[[float], None] | None = None
-    ) -> dict[str, Any]:
+    def run(self, progress: Callable[[float], None] | None = None) -> dict[str, Any]:
         """Run to the end of the scenario (or a stop); returns the summary."""
         started = time.perf_counter()
-        self.mode = "realtime" if realtime else "lockstep"
         try:
             with termination_as_interrupt():
-                if realtime:
-                    self._run_realtime(progress)
-                else:
-                    try:
-                        while not self.finished:
-                            self.step()
-                            if progress is not None and self.steps % 50 == 0:
-                                progress(self.controller.tau)
-                    except BaseException as exc:
-                        self._stop_for(exc)
-                        self._wind_down(self.step)
-                        raise
+                try:
+                    while not self.finished:
+                        self.step()
+                        if progress is not None and self.steps % 50 == 0:
+                            progress(self.controller.tau)
+                except BaseException as exc:
+                    self._stop_for(exc)
+                    self._wind_down()
+                    raise
         finally:
             # Whatever ended the run, its outputs are flushed and complete up to this moment.
             self.wall_time = time.perf_counter() - started
@@ -352,62 +364,16 @@ class InProcessRun:
             if row is not None:
                 self._row(row)
 
-    def _wind_down(self, step: Callable[[], None]) -> None:
+    def _wind_down(self) -> None:
         """Keep both nodes going until the drives report IDLE (bounded by stop_timeout).
 
         A failure now must not hide the one that ended the run: it is logged, and the wait ends.
         """
         try:
             while self.controller.state is NodeState.STOPPING:
-                step()
+                self.step()
         except Exception as exc:
             log.error("while waiting for the drives to report IDLE: %s", exc)
-
-    def _run_realtime(self, progress: Callable[[float], None] | None) -> None:
-        stop = threading.Event()
-        start = time.monotonic()
-        # Python hands the GIL over every 5 ms by default: a busy thread (the operator channel
-        # under a flood) could hold the control loop that long. 0.5 ms bounds the wait.
-        previous_interval = sys.getswitchinterval()
-        sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
-
-        def firmware_step(t: float) -> bool:
-            self._step_firmware(t)
-            return not stop.is_set()
-
-        def controller_step(t: float) -> bool:
-            self.clock = t
-            self._step_controller(t)
-            self.steps += 1
-            if progress is not None and self.steps % 50 == 0:
-                progress(self.controller.tau)
-            return not self.finished
-
-        tick = max(self.scenario.drive.physics_step, 0.001)
-        # The simulated drives tick half a tick after the controller's deadlines: woken at the
-        # same instant, the two threads would queue for the interpreter every period.
-        worker = threading.Thread(
-            target=paced_loop,
-            args=(tick, start, firmware_step),
-            kwargs={"phase": tick / 2},
-            name="firmware",
-            daemon=True,
-        )
-        worker.start()
-        try:
-            with quiet_collector():
-                try:
-                    paced_loop(
-                        self.scenario.period, start, controller_step, self.timing, COLLECT_EVERY
-                    )
-                except BaseException as exc:
-                    self._stop_for(exc)
-                    self._wind_down(paced_steps(self.scenario.period, start, controller_step))
-                    raise
-        finally:
-            stop.set()
-            worker.join(timeout=1.0)
-            sys.setswitchinterval(previous_interval)
 
     def summary(self) -> dict[str, Any]:
         scenario = self.scenario
@@ -451,8 +417,6 @@ class InProcessRun:
                 "error": self.error,
                 "pids": {"controller": os.getpid(), "firmware": os.getpid()},
                 "operator_refused": sum(getattr(c, "refused", 0) for c in self.channels),
-                **(self.timing.figures() if self.mode == "realtime" else {}),
-                "realtime_priority": self.realtime_priority,
             }
         )
         return complete_run_summary(summary)
@@ -466,7 +430,6 @@ class InProcessRun:
 
         close_channels(self.channels)
         self.writer.drain()
-        restore_priority(self._previous_scheduler)
         if self.trace is not None:
             self.trace.close()
         if self.bus_log is not None:

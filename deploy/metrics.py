@@ -59,8 +59,9 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "peak_wheel_speed", "peak_yaw_rate", "max_v2_jump", "energy", "switches",
     "frames_tx", "frames_rx", "bus_load", "clipped_commands", "send_retries", "bad_frames",
     "faults", "wall_time", "realtime_factor", "deadline_misses", "jitter_ms",
-    "realtime_priority", "stop_reason", "stop_time", "ended_by", "stop_commanded_at",
-    "idle_confirmed", "all_idle", "idle_latency", "error", "pids", "operator_refused",
+    "realtime_priority", "memory_locked", "recording_lost", "stop_reason", "stop_time",
+    "ended_by", "stop_commanded_at", "idle_confirmed", "all_idle", "idle_latency", "error",
+    "pids", "operator_refused",
 )  # fmt: skip
 """The keys of every HIL run's summary.json, whatever the runner: one that does not apply to a
 runner (jitter in lockstep, faults without a faults section) is null, never absent."""

@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.node import ControllerNode, NodeState
-from deploy.buses import TappedBus, open_bus
-from deploy.buslog import CAN_LOG, BusLog
+from deploy.buses import LoopbackServer, TappedBus, open_bus
 from deploy.faults import NodeFaults
 from deploy.faults import wrap as wrap_faults
 from deploy.launcher import (
@@ -24,14 +23,15 @@ from deploy.launcher import (
     NODE_COLUMNS,
     LoopTiming,
     Terminated,
+    lock_memory,
     paced_loop,
     paced_steps,
     quiet_collector,
     termination_as_interrupt,
     use_realtime_priority,
 )
-from deploy.operator import close_channels, start_channels
-from deploy.outputs import BackgroundWriter, RunDirectory, TraceWriter
+from deploy.operator import close_channels, serve_channels_until, start_channels
+from deploy.outputs import RunDirectory
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
@@ -54,10 +54,27 @@ def run_controller(
     operator_port: int | None = None,
     trace_name: str = CONTROLLER_TRACE,
     announce: Callable[[str], None] = log.info,
+    recording: bool = True,
+    bus_log: bool = True,
 ) -> dict[str, Any]:
-    """The controller node on a real-time loop until the scenario ends, a stop, or a signal."""
-    realtime_priority = use_realtime_priority(scenario.controller.realtime_priority) is not None
-    bus_log = BusLog(out.file(CAN_LOG))
+    """The controller node on a real-time loop until the scenario ends, a stop, or a signal.
+
+    The loop's thread is the process's only busy thread: the trace, can.log and run.rrd are
+    written by the recorder process, and the operator channel is served in the loop's idle
+    wait (a bounded number of lines a period). ``recording``: also write run.rrd;
+    ``bus_log``: also write can.log (the frames this node sends and receives).
+    """
+    from deploy.record.recorder import Recorder
+
+    recorder = Recorder(
+        out.path,
+        scenario,
+        NODE_COLUMNS,
+        "controller",
+        bus_log=bus_log,
+        recording=recording,
+        trace_name=trace_name,
+    )
     clock = {"t": 0.0}
     faulty = wrap_faults(
         open_bus(interface, channel), scenario.faults, lambda: clock["t"], "controller"
@@ -65,20 +82,28 @@ def run_controller(
     node_faults = NodeFaults(scenario.faults)
     bus = TappedBus(
         faulty,
-        on_send=lambda m: bus_log.record(m, clock["t"], rx=False),
-        on_recv=lambda m: bus_log.record(m, clock["t"], rx=True),
+        on_send=lambda m: recorder.frame(m, clock["t"], rx=False),
+        on_recv=lambda m: recorder.frame(m, clock["t"], rx=True),
     )
     node = ControllerNode(scenario, bus)
-    channels = start_channels(node, scenario.operator, operator_port)
+    try:
+        channels = start_channels(node, scenario.operator, operator_port, threaded=False)
+    except BaseException:
+        bus.shutdown()
+        recorder.close()
+        raise
     for channel_object in channels:
         if hasattr(channel_object, "url"):
             announce(f"operator channel on {channel_object.url}")
-    trace = TraceWriter(out.file(trace_name), NODE_COLUMNS)
-    writer = BackgroundWriter([trace])  # file I/O off the control path, as in InProcessRun
+    realtime_priority = use_realtime_priority(scenario.controller.realtime_priority) is not None
+    memory_locked = lock_memory()
     timing = LoopTiming()
     start = time.monotonic() if start_at is None else start_at
     started = time.perf_counter()
     interrupted: str | None = None
+
+    def idle(deadline: float) -> None:
+        serve_channels_until(channels, deadline)
 
     def step(t: float) -> bool:
         clock["t"] = t
@@ -86,14 +111,14 @@ def run_controller(
             return False  # the injected death of the controller: no stop, the watchdogs act
         row = node.step(t)
         if row is not None:
-            writer.write((*row, t))
+            recorder.row((*row, t))
         return not node.ended
 
     def stop_for(reason: str) -> None:
         """Stop the robot and keep listening until the drives report IDLE (bounded)."""
         row = node.safe_stop(reason, clock["t"])
         if row is not None:
-            writer.write((*row, clock["t"]))
+            recorder.row((*row, clock["t"]))
         next_step = paced_steps(scenario.period, start, step)
         try:
             while node.state is NodeState.STOPPING:
@@ -104,7 +129,7 @@ def run_controller(
     try:
         with termination_as_interrupt(), quiet_collector():
             try:
-                paced_loop(scenario.period, start, step, timing, COLLECT_EVERY)
+                paced_loop(scenario.period, start, step, timing, COLLECT_EVERY, idle=idle)
             except KeyboardInterrupt as exc:
                 interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
                 stop_for(f"interrupted by {interrupted}")
@@ -113,11 +138,9 @@ def run_controller(
                 raise
     finally:
         close_channels(channels)
-        writer.drain()
-        trace.close()
-        bus_log.close()
         bus.shutdown()
         wall = time.perf_counter() - started
+        recorded = recorder.close(node.supervisor.events, node.stop_reason, node.tau)
         counters = node.counters
         summary = {
             "frames_tx": counters.frames_tx,
@@ -127,7 +150,11 @@ def run_controller(
             "bad_frames": dict(counters.bad_frames),
             "fault_counts": dict(getattr(faulty, "counts", {})),
             **node_faults.figures(node.last_command_at, node.stop_time),
-            "bus_bits": bus_log.bits,
+            "bus_bits": recorded.get("bits", 0),
+            "recording_lost": {
+                "rows": recorded.get("lost_rows", 0),
+                "frames": recorded.get("lost_frames", 0),
+            },
             "wall_time": wall,
             "simulated": node.tau,
             "stop_reason": node.stop_reason,
@@ -137,6 +164,7 @@ def run_controller(
             "interrupted": interrupted,
             "operator_refused": sum(getattr(c, "refused", 0) for c in channels),
             "realtime_priority": realtime_priority,
+            "memory_locked": memory_locked,
             **timing.figures(),
         }
         out.file(CONTROLLER_SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
@@ -153,13 +181,22 @@ def run_firmware(
     start_at: float | None = None,
     noise: bool = True,
     duration: float | None = None,
+    serve: Callable[[str], None] | None = None,
 ) -> None:
     """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time).
 
     With ``out``: the plant's true pose (plant.csv) and the node's counts (firmware.json).
+    ``serve``: the drives host the bus themselves, a python-can-remote server on 127.0.0.1
+    (its URL is handed to ``serve``), as a CAN adapter would be hardware beside the drives.
     """
+    server = None
+    if serve is not None:
+        server = LoopbackServer()
+        interface, channel = "virtual", server.channel
     clock = {"t": 0.0}
     bus = wrap_faults(open_bus(interface, channel), scenario.faults, lambda: clock["t"], "firmware")
+    if server is not None and serve is not None:
+        serve(server.url)
     node_faults = NodeFaults(scenario.faults)
     node = FirmwareNode(scenario, bus, noise=noise)
     start = time.monotonic() if start_at is None else start_at
@@ -188,6 +225,8 @@ def run_firmware(
         if plant_file is not None:
             plant_file.close()
         bus.shutdown()
+        if server is not None:
+            server.close()
         if out is not None:
             figures = {
                 "frames_tx": node.frames_tx,

@@ -16,7 +16,7 @@ import selectors
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 from urllib.parse import urlparse
 
@@ -26,6 +26,8 @@ from mecanum.errors import ConfigError, MecanumHilError
 log = logging.getLogger(__name__)
 
 MAX_LINE = 256
+LINES_PER_PERIOD = 10
+"""Lines a real-time loop answers in one idle wait; a flood waits for the next periods."""
 RATE_LIMIT = 50.0
 """Lines per second one client may send (burst: twice that); a flood is disconnected."""
 DEFAULT_URL = "tcp://127.0.0.1:7700"
@@ -140,6 +142,8 @@ class OperatorServer:
         self.selector = selectors.DefaultSelector()
         self.selector.register(self.listener, selectors.EVENT_READ)
         self.clients: dict[socket.socket, _Client] = {}
+        self._backlog: set[_Client] = set()
+        """Clients with answered-later lines in their buffers (see serve_until)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="operator-tcp", daemon=True)
 
@@ -160,6 +164,29 @@ class OperatorServer:
                 else:
                     self._read(self.clients[key.fileobj])  # type: ignore[index]
 
+    def serve_until(self, deadline: float, budget: int = LINES_PER_PERIOD) -> None:
+        """Serve clients from the caller's thread until monotonic ``deadline``: a real-time
+        loop's idle wait. At most ``budget`` lines are answered; the rest wait in their
+        buffers for the next period, so a flood costs a period no more than its budget."""
+        left = budget
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            if left <= 0:
+                time.sleep(remaining)
+                return
+            if self._backlog:
+                events = [(self.selector.get_key(c.sock), 0) for c in list(self._backlog)]
+                self._backlog.clear()
+            else:
+                events = self.selector.select(timeout=remaining)
+            for key, _ in events:
+                if key.fileobj is self.listener:
+                    self._accept()
+                elif key.fileobj in self.clients:
+                    left -= self._read(self.clients[key.fileobj], left)  # type: ignore[index]
+
     def _accept(self) -> None:
         try:
             sock, _ = self.listener.accept()
@@ -174,33 +201,43 @@ class OperatorServer:
         self.clients[sock] = _Client(sock, self.token)
         self.selector.register(sock, selectors.EVENT_READ)
 
-    def _read(self, client: _Client) -> None:
-        try:
-            data = client.sock.recv(4096)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            data = b""
-        if not data:
-            self._drop(client)
-            return
-        client.buffer += data
+    def _read(self, client: _Client, budget: int | None = None) -> int:
+        """Take what the client sent and answer its lines (at most ``budget``); returns how
+        many were answered. Lines beyond the budget stay buffered (the client is then in
+        ``_backlog``)."""
+        if b"\n" not in client.buffer:
+            try:
+                data = client.sock.recv(4096)
+            except (BlockingIOError, InterruptedError):
+                return 0
+            except OSError:
+                data = b""
+            if not data:
+                self._drop(client)
+                return 0
+            client.buffer += data
+        answered = 0
         while b"\n" in client.buffer:
+            if budget is not None and answered >= budget:
+                self._backlog.add(client)
+                return answered
             raw, client.buffer = client.buffer.split(b"\n", 1)
             if len(raw) > MAX_LINE:
                 self._drop(client, f"ERR line longer than {MAX_LINE} bytes")
-                return
+                return answered
             if not client.take():
                 self._drop(client, "ERR rate limit exceeded")
-                return
+                return answered
+            answered += 1
             if not self._say(
                 client.sock, handle_line(self.target, client.session, raw.rstrip(b"\r"))
             ):
                 self._drop(client)
-                return
+                return answered
         if len(client.buffer) > MAX_LINE:
             # The rest of an over-long line cannot be trusted: answer and drop the client.
             self._drop(client, f"ERR line longer than {MAX_LINE} bytes")
+        return answered
 
     @staticmethod
     def _say(sock: socket.socket, reply: str) -> bool:
@@ -216,6 +253,7 @@ class OperatorServer:
             self._say(client.sock, reply)
         self.selector.unregister(client.sock)
         del self.clients[client.sock]
+        self._backlog.discard(client)
         client.sock.close()
 
     def close(self) -> None:
@@ -240,6 +278,7 @@ class SerialChannel:
             raise ConfigError(f"operator.serial_url: cannot open {url!r}: {exc}") from None
         self.target = target
         self.session = Session(token)
+        self._buffer = b""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="operator-serial", daemon=True)
 
@@ -255,9 +294,29 @@ class SerialChannel:
             reply = handle_line(self.target, self.session, raw.rstrip(b"\r\n"))
             self.port.write((reply + "\n").encode())
 
+    def serve_until(self, deadline: float, budget: int = LINES_PER_PERIOD) -> None:
+        """Answer the lines waiting on the link (at most ``budget``), without blocking: from a
+        real-time loop's idle wait. Time left is not waited here (the TCP channel or the
+        loop does that)."""
+        waiting = self.port.in_waiting
+        if waiting:
+            self._buffer += self.port.read(waiting)
+        for _ in range(budget):
+            if b"\n" not in self._buffer:
+                break
+            raw, self._buffer = self._buffer.split(b"\n", 1)
+            if len(raw) > MAX_LINE:
+                reply = f"ERR line longer than {MAX_LINE} bytes"
+            else:
+                reply = handle_line(self.target, self.session, raw.rstrip(b"\r"))
+            self.port.write((reply + "\n").encode())
+        if len(self._buffer) > MAX_LINE and b"\n" not in self._buffer:
+            self._buffer = b""  # an over-long line: what follows is not trusted either
+
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=1.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
         self.port.close()
 
 
@@ -295,19 +354,42 @@ def send_command(url: str, line: str, timeout: float = 2.0, token: str | None = 
 
 
 def start_channels(
-    target: Controllable, settings: config.Operator, port: int | None = None
+    target: Controllable,
+    settings: config.Operator,
+    port: int | None = None,
+    threaded: bool = True,
 ) -> list[Any]:
-    """Start the configured transports; returns objects with close()."""
+    """Open the configured transports; returns objects with close() and serve_until().
+
+    ``threaded``: each is served by a thread of its own; otherwise the caller serves them with
+    :func:`serve_channels_until` (a real-time loop, in its idle wait).
+    """
     channels: list[Any] = []
     try:
         if settings.enabled:
-            channels.append(OperatorServer(target, settings, port).start())
+            server = OperatorServer(target, settings, port)
+            channels.append(server.start() if threaded else server)
         if settings.serial_url:
-            channels.append(SerialChannel(target, settings.serial_url, settings.token).start())
+            link = SerialChannel(target, settings.serial_url, settings.token)
+            channels.append(link.start() if threaded else link)
     except BaseException:
         close_channels(channels)  # a serial link that fails must not leave the TCP server up
         raise
     return channels
+
+
+def serve_channels_until(channels: Sequence[Any], deadline: float) -> None:
+    """Serve unthreaded channels until monotonic ``deadline``, then return (sleeping if idle)."""
+    for channel in channels:
+        if isinstance(channel, SerialChannel):
+            channel.serve_until(deadline)
+    servers = [c for c in channels if isinstance(c, OperatorServer)]
+    if servers:
+        servers[0].serve_until(deadline)  # one TCP server at most
+    else:
+        remaining = deadline - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
 
 
 def close_channels(

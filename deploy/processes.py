@@ -11,9 +11,9 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,7 @@ import can
 import numpy as np
 
 from controller.node import SHUTDOWN_KEYS
-from deploy.buses import open_bus, unique_channel
+from deploy.buses import LoopbackServer, open_bus
 from deploy.buslog import CAN_LOG, BusLog
 from deploy.faults import SETTLE_AFTER_STOP
 from deploy.launcher import HIL_COLUMNS, NODE_COLUMNS
@@ -33,6 +33,7 @@ from deploy.nodes import (
     NODE_FAULT_KEYS,
     PLANT_TRACE,
     read_plant,
+    run_controller,
 )
 from deploy.outputs import FIGURE, RunDirectory, read_trace
 from mecanum import config
@@ -42,33 +43,10 @@ STARTUP_GRACE = 1.5
 """Seconds between launching the processes and their shared t = 0 (imports take time)."""
 
 
-class _LoopbackServer:
-    """python-can-remote's server on 127.0.0.1, an ephemeral port, a private virtual channel."""
-
-    def __init__(self) -> None:
-        import logging
-
-        from can_remote.server import RemoteServer
-
-        logging.getLogger("can_remote").setLevel(logging.WARNING)
-        self.server = RemoteServer(
-            host="127.0.0.1", port=0, interface="virtual", channel=unique_channel()
-        )
-        self.url = f"ws://127.0.0.1:{self.server.server_port}/"
-        self.thread = threading.Thread(
-            target=self.server.serve_forever, name="can-remote", daemon=True
-        )
-        self.thread.start()
-
-    def close(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
-
-
 def run_processes(
     scenario: config.Scenario, config_path: Path, out: RunDirectory, noise: bool = True
 ) -> dict[str, Any]:
-    server = _LoopbackServer()
+    server = LoopbackServer()
     bus_log = BusLog(out.file(CAN_LOG))
     start_at = time.monotonic() + STARTUP_GRACE
     logger_bus = open_bus("remote", server.url)
@@ -91,7 +69,15 @@ def run_processes(
         env=env,
     )
     controller = subprocess.Popen(  # noqa: S603
-        [*command, "controller", str(config_path), *common, "--operator-port", "0"],
+        [
+            *command,
+            "controller",
+            str(config_path),
+            *common,
+            "--operator-port",
+            "0",
+            "--part-of-run",
+        ],
         env=env,
         stdout=subprocess.DEVNULL,
     )
@@ -121,12 +107,96 @@ def run_processes(
     if controller_code not in (0, 1):
         raise MecanumHilError(f"the controller process exited with code {controller_code}")
     return _merge(
-        scenario, out, wall, {"controller": controller.pid, "firmware": firmware.pid}, bus_log
+        scenario,
+        out,
+        wall,
+        {"controller": controller.pid, "firmware": firmware.pid},
+        bus_log.bits,
+        "processes",
     )
 
 
+def run_realtime(
+    scenario: config.Scenario,
+    config_path: Path,
+    out: RunDirectory,
+    noise: bool = True,
+    operator_port: int | None = None,
+    announce: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """--realtime: the controller in this process, the simulated drives in one of their own.
+
+    As on a robot, the drives are not in the controller's process: they host the bus (a
+    python-can-remote server on 127.0.0.1) and the controller joins it. The controller's loop
+    is the only busy thread here (its outputs go to the recorder process).
+    """
+    start_at = time.monotonic() + STARTUP_GRACE
+    command = [sys.executable, "-m", "deploy", "firmware-sim", str(config_path), "--serve"]
+    command += ["--out", str(out.path), "--start-at", repr(start_at)]
+    command += [] if noise else ["--no-noise"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # Our own interpreter and module with arguments we built: no shell, no outside input.
+    firmware = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, text=True)  # noqa: S603
+    started = time.perf_counter()
+    interrupted: KeyboardInterrupt | None = None
+    try:
+        url = _served_url(firmware)
+        run_controller(
+            scenario,
+            "remote",
+            url,
+            out,
+            start_at,
+            operator_port,
+            announce=announce,
+            recording=False,
+        )
+    except KeyboardInterrupt as exc:
+        interrupted = exc  # the controller stopped the robot: merge what was recorded
+    finally:
+        faults = scenario.faults
+        if faults is not None and faults.controller_stop_at is not None:
+            time.sleep((scenario.drive.watchdog_timeout or 0.0) + SETTLE_AFTER_STOP)
+        firmware.send_signal(signal.SIGTERM)
+        try:
+            firmware.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            firmware.kill()
+    wall = time.perf_counter() - started
+    node_summary = json.loads(out.file(CONTROLLER_SUMMARY).read_text())
+    summary = _merge(
+        scenario,
+        out,
+        wall,
+        {"controller": os.getpid(), "firmware": firmware.pid},
+        node_summary["bus_bits"],
+        "realtime",
+    )
+    if interrupted is not None:
+        raise interrupted
+    return summary
+
+
+def _served_url(firmware: subprocess.Popen[str], timeout: float = 30.0) -> str:
+    """The bus URL the drives' process prints once it serves."""
+    assert firmware.stdout is not None
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = firmware.stdout.readline()
+        if line.startswith("bus server on "):
+            return line.split()[-1]
+        if not line and firmware.poll() is not None:
+            break
+    raise MecanumHilError(f"the simulated drives did not serve a bus (exit {firmware.poll()})")
+
+
 def _merge(
-    scenario: config.Scenario, out: RunDirectory, wall: float, pids: dict[str, int], bus_log: BusLog
+    scenario: config.Scenario,
+    out: RunDirectory,
+    wall: float,
+    pids: dict[str, int],
+    bus_bits: int,
+    mode: str,
 ) -> dict[str, Any]:
     """trace.csv = the controller's rows + the true pose interpolated at their node times."""
     columns, rows = read_trace(out.file(CONTROLLER_TRACE))
@@ -146,12 +216,12 @@ def _merge(
     writer = out.trace_writer(HIL_COLUMNS)
     writer.write_all(merged)
     writer.close()
-    summary: dict[str, Any] = {"controller": "unified", "mode": "processes"}
+    summary: dict[str, Any] = {"controller": "unified", "mode": mode}
     if merged.size:
         summary.update(summarize(scenario, merged, [], None, HIL_COLUMNS, "_true"))
         from deploy.figures import save_paper_figure
 
-        save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), "HIL run (processes)")
+        save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), f"HIL run ({mode})")
     from controller.supervisor import SwitchEvent
     from deploy.telemetry import RECORDING, record_trace
 
@@ -164,7 +234,7 @@ def _merge(
         merged,
         events,
         "none",
-        "HIL run (processes)",
+        f"HIL run ({mode})",
         stop,
     )
     summary["switches"] = node_summary["events"]
@@ -174,10 +244,12 @@ def _merge(
         {
             "frames_tx": node_summary["frames_tx"] + firmware.get("frames_tx", 0),
             "frames_rx": node_summary["frames_rx"] + firmware.get("frames_rx", 0),
-            "bus_load": bus_log.bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
+            "bus_load": bus_bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
             "deadline_misses": node_summary["deadline_misses"],
             "jitter_ms": node_summary.get("jitter_ms"),
             "realtime_priority": node_summary["realtime_priority"],
+            "memory_locked": node_summary["memory_locked"],
+            "recording_lost": node_summary["recording_lost"],
             "clipped_commands": node_summary["clipped_commands"],
             "send_retries": node_summary["send_retries"],
             "bad_frames": dict(bad_frames),

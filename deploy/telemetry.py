@@ -99,6 +99,50 @@ def wheel_outlines(poses: np.ndarray, lx: float, ly: float, r: float) -> np.ndar
     return np.stack(per_wheel, axis=1).reshape(-1, 5, 2)
 
 
+class Viewer:
+    """A live rerun viewer on 127.0.0.1 (native, or the web viewer), analytics disabled."""
+
+    def __init__(self, viewer: str) -> None:
+        if viewer not in VIEWERS or viewer == "none":
+            raise ConfigError(f"--viewer {viewer}: expected spawn or web")
+        rerun = rerun_executable()
+        disable_analytics(rerun)
+        grpc_port = _free_port()
+        command = [rerun, "--bind", "127.0.0.1", "--port", str(grpc_port)]
+        if viewer == "web":
+            web_port = _free_port()
+            command += ["--serve-web", "--web-viewer-port", str(web_port)]
+        # rerun-sdk's own executable, arguments built here: no shell, no outside input.
+        quiet = subprocess.DEVNULL
+        self.process: subprocess.Popen[bytes] | None = subprocess.Popen(  # noqa: S603
+            command, stdout=quiet, stderr=quiet
+        )
+        self.grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", grpc_port)) == 0:
+                    break
+            time.sleep(0.05)
+        else:
+            self.close()
+            raise ConfigError("--viewer: the rerun viewer did not start within 15 s")
+        if viewer == "web":
+            quoted = urllib.parse.quote(self.grpc_url, safe="")
+            self.url = f"http://127.0.0.1:{web_port}/?url={quoted}"
+        else:
+            self.url = self.grpc_url
+
+    def close(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+        self.process = None
+
+
 class Telemetry:
     """Streams trace rows into a rerun recording (file, plus a local viewer on request)."""
 
@@ -109,7 +153,9 @@ class Telemetry:
         columns: Sequence[str],
         viewer: str = "none",
         title: str = "mecanum-hil",
+        stream_to: str | None = None,
     ) -> None:
+        """``stream_to``: the gRPC URL of a viewer started elsewhere (:class:`Viewer`)."""
         import rerun as rr
         import rerun.blueprint as rrb
 
@@ -122,12 +168,16 @@ class Telemetry:
         self.index = {name: i for i, name in enumerate(self.columns)}
         self.truth = "x_true" in self.index
         self.measured = "wheel_meas_fl" in self.index
-        self.viewer_process: subprocess.Popen[bytes] | None = None
+        self.viewer: Viewer | None = None
         self.url: str | None = None
         self.rec = rr.RecordingStream("mecanum-hil", recording_id=f"{title}-{time.time_ns()}")
         sinks: list[Any] = [rr.FileSink(str(path))]
         if viewer != "none":
-            sinks.append(rr.GrpcSink(self._start_viewer(viewer)))
+            self.viewer = Viewer(viewer)
+            self.url = self.viewer.url
+            stream_to = self.viewer.grpc_url
+        if stream_to is not None:
+            sinks.append(rr.GrpcSink(stream_to))
         self.rec.set_sinks(*sinks, default_blueprint=self._blueprint(rrb))
         self.rec.send_recording_name(title)
         self._rows: list[Sequence[float]] = []
@@ -154,33 +204,6 @@ class Telemetry:
         self._static()
 
     # -- set-up --------------------------------------------------------------------------
-    def _start_viewer(self, viewer: str) -> str:
-        rerun = rerun_executable()
-        disable_analytics(rerun)
-        grpc_port = _free_port()
-        command = [rerun, "--bind", "127.0.0.1", "--port", str(grpc_port)]
-        if viewer == "web":
-            web_port = _free_port()
-            command += ["--serve-web", "--web-viewer-port", str(web_port)]
-        # rerun-sdk's own executable, arguments built here: no shell, no outside input.
-        quiet = subprocess.DEVNULL
-        self.viewer_process = subprocess.Popen(command, stdout=quiet, stderr=quiet)  # noqa: S603
-        grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        deadline = time.monotonic() + 15.0
-        while time.monotonic() < deadline:
-            with socket.socket() as probe:
-                if probe.connect_ex(("127.0.0.1", grpc_port)) == 0:
-                    break
-            time.sleep(0.05)
-        else:
-            self.close_viewer()
-            raise ConfigError("--viewer: the rerun viewer did not start within 15 s")
-        if viewer == "web":
-            self.url = f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
-        else:
-            self.url = grpc_url
-        return grpc_url
-
     def _blueprint(self, rrb: Any) -> Any:
         series = [
             rrb.TimeSeriesView(origin="/errors", name="tracking errors"),
@@ -410,13 +433,8 @@ class Telemetry:
         self.rec = None  # type: ignore[assignment]
 
     def close_viewer(self) -> None:
-        if self.viewer_process is not None and self.viewer_process.poll() is None:
-            self.viewer_process.terminate()
-            try:
-                self.viewer_process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.viewer_process.kill()
-        self.viewer_process = None
+        if self.viewer is not None:
+            self.viewer.close()
 
 
 def record_trace(

@@ -1,0 +1,1 @@
+"""Recording a run outside the control loop's process."""

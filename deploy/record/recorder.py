@@ -1,0 +1,234 @@
+"""The recorder: a process of its own that writes a run's trace, bus log and recording.
+
+A real-time control loop must not write files, format log lines or feed rerun: each of those
+holds the interpreter lock, and a thread doing it beside the loop can stall the loop whenever
+the machine is busy. The loop puts rows and frames into shared-memory rings
+(:mod:`deploy.record.rings`); the recorder process takes them in batches every few
+milliseconds and does the I/O. A ring that fills is not waited for in real time: the loss is
+counted and reported (``recording_lost`` in summary.json).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import signal
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from controller.supervisor import SwitchEvent
+from deploy.record.rings import (
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_REMOTE,
+    FLAG_RX,
+    FRAME_DTYPE,
+    SharedRing,
+)
+from mecanum import config
+from mecanum.errors import MecanumHilError
+
+log = logging.getLogger(__name__)
+
+POLL = 0.01
+"""How often the recorder takes what the rings hold [s]."""
+ROW_SECONDS = 30.0
+FRAME_SECONDS = 10.0
+"""What the rings hold, in seconds of the run: far more than the recorder ever falls behind."""
+STARTUP_TIMEOUT = 60.0
+
+
+@dataclass(frozen=True)
+class RecorderSpec:
+    """What the recorder process needs, in picklable form."""
+
+    out: str
+    scenario: dict[str, Any]
+    columns: tuple[str, ...]
+    title: str
+    trace_name: str
+    rows_ring: str
+    frames_ring: str
+    row_capacity: int
+    frame_capacity: int
+    bus_log: bool
+    recording: bool
+    stream_to: str | None
+
+
+def _frame_message(record: Any) -> can.Message:
+    flags, dlc = int(record["flags"]), int(record["dlc"])
+    remote = bool(flags & FLAG_REMOTE)
+    return can.Message(
+        timestamp=float(record["t"]),
+        arbitration_id=int(record["id"]),
+        is_extended_id=bool(flags & FLAG_EXTENDED),
+        is_remote_frame=remote,
+        is_error_frame=bool(flags & FLAG_ERROR),
+        is_rx=bool(flags & FLAG_RX),
+        dlc=dlc,
+        data=None if remote else bytes(record["data"])[:dlc],
+    )
+
+
+def _serve(spec: RecorderSpec, conn: Any) -> None:
+    """The recorder process: take, write, until the run says it has ended (or vanishes)."""
+    # Ctrl-C reaches the whole process group: the run decides when recording ends, not it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from deploy.buslog import CAN_LOG, BusLog
+    from deploy.outputs import RunDirectory, TraceWriter
+    from deploy.telemetry import RECORDING, Telemetry
+
+    out = RunDirectory(spec.out)
+    rows = SharedRing((float, (len(spec.columns),)), spec.row_capacity, spec.rows_ring)
+    frames = SharedRing(FRAME_DTYPE, spec.frame_capacity, spec.frames_ring)
+    scenario = config.Scenario.model_validate(spec.scenario)
+    trace = TraceWriter(out.file(spec.trace_name), spec.columns)
+    bus_log = BusLog(out.file(CAN_LOG)) if spec.bus_log else None
+    telemetry = (
+        Telemetry(
+            out.file(RECORDING),
+            scenario,
+            spec.columns,
+            title=spec.title,
+            stream_to=spec.stream_to,
+        )
+        if spec.recording
+        else None
+    )
+    conn.send("ready")
+    ending: tuple[Any, ...] | None = None
+    try:
+        while True:
+            try:
+                if conn.poll(POLL):
+                    ending = conn.recv()
+            except (EOFError, OSError):
+                ending = ("vanished",)  # the run's process died: keep what arrived
+            for record in frames.take():
+                if bus_log is not None:
+                    bus_log.record(_frame_message(record))
+            for row in rows.take():
+                values = row.tolist()
+                trace.write(values)
+                if telemetry is not None:
+                    telemetry.write(values)
+            if ending is not None:
+                break
+    finally:
+        trace.close()
+        figures = {"frames": 0, "bits": 0}
+        if bus_log is not None:
+            bus_log.close()
+            figures = {"frames": bus_log.frames, "bits": bus_log.bits}
+        if telemetry is not None:
+            if ending is not None and ending[0] == "close":
+                _, events, stop_reason, stop_time = ending
+                telemetry.events([SwitchEvent.from_dict(e) for e in events], stop_reason, stop_time)
+            telemetry.close()
+        rows.release()
+        frames.release()
+        with contextlib.suppress(BrokenPipeError, OSError):  # the run may be gone
+            conn.send(figures)
+
+
+class Recorder:
+    """The run's side of the recorder: puts rows and frames, never waits in real time."""
+
+    def __init__(
+        self,
+        out: Path,
+        scenario: config.Scenario,
+        columns: Sequence[str],
+        title: str,
+        bus_log: bool = True,
+        recording: bool = True,
+        stream_to: str | None = None,
+        wait_for_room: bool = False,
+        trace_name: str = "trace.csv",
+    ) -> None:
+        """``wait_for_room``: lockstep runs wait for the recorder rather than lose a record."""
+        rate = scenario.controller.rate_hz
+        row_capacity = int(ROW_SECONDS * rate)
+        frame_capacity = int(FRAME_SECONDS * (12 * rate + 200))
+        self.rows = SharedRing((float, (len(columns),)), row_capacity)
+        self.frames = SharedRing(FRAME_DTYPE, frame_capacity)
+        self.bits = 0
+        self.frame_count = 0
+        self._wait = wait_for_room
+        spec = RecorderSpec(
+            str(out), scenario.model_dump(mode="json"), tuple(columns), title, trace_name,
+            self.rows.name, self.frames.name, row_capacity, frame_capacity,
+            bus_log, recording, stream_to,
+        )  # fmt: skip
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self.process = context.Process(
+            target=_serve, args=(spec, child), name="recorder", daemon=True
+        )
+        self.process.start()
+        child.close()
+        self._closed = False
+        if not self._conn.poll(STARTUP_TIMEOUT) or self._conn.recv() != "ready":
+            self._abandon()
+            raise MecanumHilError("the recorder process did not start")
+
+    def row(self, values: Sequence[float]) -> None:
+        if self._wait:
+            self.rows.put_waiting(values)
+        else:
+            self.rows.put(values)
+
+    def frame(self, message: can.Message, timestamp: float, rx: bool) -> None:
+        flags = (
+            (FLAG_RX if rx else 0)
+            | (FLAG_REMOTE if message.is_remote_frame else 0)
+            | (FLAG_EXTENDED if message.is_extended_id else 0)
+            | (FLAG_ERROR if message.is_error_frame else 0)
+        )
+        record = (timestamp, message.arbitration_id, flags, message.dlc, bytes(message.data[:8]))
+        if self._wait:
+            self.frames.put_waiting(record)
+        else:
+            self.frames.put(record)
+
+    @property
+    def lost(self) -> dict[str, int]:
+        return {"rows": self.rows.lost, "frames": self.frames.lost}
+
+    def close(
+        self,
+        events: Sequence[SwitchEvent] = (),
+        stop_reason: str | None = None,
+        stop_time: float | None = None,
+        timeout: float = 120.0,
+    ) -> dict[str, int]:
+        """Let the recorder write what is left and close its files; returns its figures."""
+        if self._closed:
+            return {}
+        self._closed = True
+        lost = self.lost
+        figures: dict[str, int] = {}
+        try:
+            self._conn.send(("close", [e.as_dict() for e in events], stop_reason, stop_time))
+            if self._conn.poll(timeout):
+                figures = self._conn.recv()
+        except (EOFError, OSError) as exc:
+            log.error("the recorder ended before the run: %s", exc)
+        self.process.join(timeout=10)
+        self._abandon()
+        return {**figures, "lost_rows": lost["rows"], "lost_frames": lost["frames"]}
+
+    def _abandon(self) -> None:
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(timeout=5)
+        self._conn.close()
+        self.rows.release()
+        self.frames.release()
