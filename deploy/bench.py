@@ -228,6 +228,24 @@ def bench_realtime(
     return results
 
 
+def bench_stress(
+    scenario: config.Scenario, duration: float, priority: int | None = None
+) -> dict[str, Any]:
+    """100 and 500 Hz real time, ``duration`` [s] each, beside the stressors of deploy.stress."""
+    from deploy import stress
+
+    def run(rate: float, on_operator: Callable[[str], object]) -> dict[str, Any]:
+        at_rate = _at_rate(scenario, rate, duration, priority)
+        data = at_rate.model_dump(mode="python")
+        data["operator"]["enabled"] = True
+        with tempfile.TemporaryDirectory(prefix="mecanum-stress-") as tmp:
+            return realtime_run(config.Scenario.model_validate(data), Path(tmp), on_operator)
+
+    results = stress.bench_stress(run, [100.0, 500.0])
+    results["duration"] = duration
+    return results
+
+
 def bus_budget(scenario: config.Scenario, rates: list[float]) -> dict[str, Any]:
     """Frames per period and bus fraction (worst-case stuffing) with encoders at the loop rate."""
     per_period_bits = 8 * frame_bits(8)  # four Set_Input_Vel and four Get_Encoder_Estimates
@@ -281,6 +299,26 @@ def run_bench(
     )
     results["machine_after"] = machine_load()
     return results
+
+
+def format_stress(results: dict[str, Any]) -> str:
+    lines = [
+        f"stressed real time, {results['duration']:g} s each, beside {results['cpu_spinners']} "
+        f"CPU spinners, an fsync'ing writer and {results['flood_clients']} operator clients",
+        "  rate    jitter ms p50    p99    max  misses  stop  lost rows/frames  flood answers",
+    ]
+    for rate in ("100", "500"):
+        v = results[rate]
+        j = v["jitter_ms"] or {"p50": math.nan, "p99": math.nan, "max": math.nan}
+        lost = v["recording_lost"] or {"rows": 0, "frames": 0}
+        lines.append(
+            f"  {rate:>4} Hz  {j['p50']:13.3f} {j['p99']:6.3f} {j['max']:6.3f}  "
+            f"{v['deadline_misses']:6}  {v['stop_reason'] or 'none'}  "
+            f"{lost['rows']}/{lost['frames']}  {v['flood'].get('answers', 0)}"
+        )
+    priority = results["100"]["realtime_priority"]
+    lines.append(f"  SCHED_FIFO {'on' if priority else 'off'}")
+    return "\n".join(lines)
 
 
 def format_table(results: dict[str, Any]) -> str:

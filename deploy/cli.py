@@ -246,10 +246,15 @@ def _write_json(path: str | None, data: object) -> None:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from deploy.bench import format_table, run_bench
+    from deploy.bench import bench_stress, format_stress, format_table, run_bench
     from deploy.progress import progress_bar
 
     scenario = config.load(args.config)
+    if args.stress:
+        stress = bench_stress(scenario, args.stress_duration, args.realtime_priority)
+        print(format_stress(stress))
+        _write_json(args.json, {"stress": stress})
+        return 0
     with progress_bar(4, "bench", unit="stages") as update:
         done = {"stages": 0}
 
@@ -399,6 +404,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         metavar="N",
         help="SCHED_FIFO priority of the real-time runs",
+    )
+    bench.add_argument(
+        "--stress",
+        action="store_true",
+        help="real time at 100 and 500 Hz beside CPU, disk and operator stress (instead)",
+    )
+    bench.add_argument(
+        "--stress-duration",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="seconds of each stressed run (default 60)",
     )
     bench.set_defaults(handler=_bench)
 

@@ -195,6 +195,9 @@ def run_firmware(
         interface, channel = "virtual", server.channel
     clock = {"t": 0.0}
     bus = wrap_faults(open_bus(interface, channel), scenario.faults, lambda: clock["t"], "firmware")
+    # The simulated drives stand for hardware: in real time they get the controller's priority.
+    use_realtime_priority(scenario.controller.realtime_priority)
+    lock_memory()
     if server is not None and serve is not None:
         serve(server.url)
     node_faults = NodeFaults(scenario.faults)
