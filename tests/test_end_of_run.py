@@ -1,6 +1,7 @@
 """Every end of a run leaves the drives at zero velocity and IDLE: read on the wire (can.log)."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -58,6 +59,10 @@ def test_a_run_that_reaches_its_end_stops_and_idles_every_drive(tmp_path, runner
     assert main(["run", str(path), "--out", str(out), "--no-noise", *extra]) == 0
     summary = check_normal_end(out)
     assert summary["mode"] == runner.removeprefix("--")
+    if runner == "--realtime":
+        # As on a robot, the drives are not in the controller's process.
+        assert summary["pids"]["controller"] == os.getpid() != summary["pids"]["firmware"]
+        assert summary["recording_lost"] == {"rows": 0, "frames": 0}
 
 
 def test_a_start_up_that_fails_after_some_drives_armed_idles_them(tmp_path):

@@ -113,7 +113,8 @@ def _serve(spec: RecorderSpec, conn: Any) -> None:
                 ending = ("vanished",)  # the run's process died: keep what arrived
             for record in frames.take():
                 if bus_log is not None:
-                    bus_log.record(_frame_message(record))
+                    message = _frame_message(record)
+                    bus_log.record(message, message.timestamp, rx=message.is_rx)
             for row in rows.take():
                 values = row.tolist()
                 trace.write(values)
