@@ -32,43 +32,166 @@ MAX_NODE = (1 << NODE_BITS) - 1
 
 
 class Command(IntEnum):
-    """The CAN Simple commands the stack uses (cmd_id)."""
+    """The CAN Simple 0.6 commands (cmd_id): the whole message set of the DBC."""
 
+    GET_VERSION = 0x00
     HEARTBEAT = 0x01
     ESTOP = 0x02
     GET_ERROR = 0x03
+    RXSDO = 0x04
+    TXSDO = 0x05
+    ADDRESS = 0x06
     SET_AXIS_STATE = 0x07
     GET_ENCODER_ESTIMATES = 0x09
     SET_CONTROLLER_MODE = 0x0B
+    SET_INPUT_POS = 0x0C
     SET_INPUT_VEL = 0x0D
+    SET_INPUT_TORQUE = 0x0E
     SET_LIMITS = 0x0F
+    SET_TRAJ_VEL_LIMIT = 0x11
+    SET_TRAJ_ACCEL_LIMITS = 0x12
+    SET_TRAJ_INERTIA = 0x13
+    GET_IQ = 0x14
+    GET_TEMPERATURE = 0x15
+    REBOOT = 0x16
+    GET_BUS_VOLTAGE_CURRENT = 0x17
     CLEAR_ERRORS = 0x18
+    SET_ABSOLUTE_POSITION = 0x19
+    SET_POS_GAIN = 0x1A
+    SET_VEL_GAINS = 0x1B
+    GET_TORQUES = 0x1C
+    GET_POWERS = 0x1D
+    ENTER_DFU_MODE = 0x1F
+
+
+DRIVE_TO_HOST = frozenset(
+    {
+        Command.GET_VERSION,
+        Command.HEARTBEAT,
+        Command.GET_ERROR,
+        Command.TXSDO,
+        Command.GET_ENCODER_ESTIMATES,
+        Command.GET_IQ,
+        Command.GET_TEMPERATURE,
+        Command.GET_BUS_VOLTAGE_CURRENT,
+        Command.GET_TORQUES,
+        Command.GET_POWERS,
+    }
+)
+"""Messages a drive sends (as a data frame); the rest are a host's commands (Address: both)."""
+REQUESTS = frozenset(
+    {
+        Command.GET_VERSION,
+        Command.GET_ERROR,
+        Command.ADDRESS,
+        Command.GET_ENCODER_ESTIMATES,
+        Command.GET_IQ,
+        Command.GET_TEMPERATURE,
+        Command.GET_BUS_VOLTAGE_CURRENT,
+        Command.GET_TORQUES,
+        Command.GET_POWERS,
+    }
+)
+"""The firmware answers these when asked by RTR or by a data frame with an empty payload."""
+SHORT_LENGTHS = {Command.SET_AXIS_STATE: 4, Command.CLEAR_ERRORS: 0}
+"""Payloads shorter than the DBC's the firmware accepts: it reads Axis_Requested_State from the
+first 4 bytes (ODrive's ROS 2 driver sends 4), and Clear_Errors without Identify (0.5 hosts).
+The missing bytes decode as zero."""
 
 
 class AxisState(IntEnum):
+    """Axis states of the 0.6 value table."""
+
     UNDEFINED = 0
     IDLE = 1
+    STARTUP_SEQUENCE = 2
+    FULL_CALIBRATION_SEQUENCE = 3
+    MOTOR_CALIBRATION = 4
+    SENSORLESS_CONTROL = 5
+    ENCODER_INDEX_SEARCH = 6
+    ENCODER_OFFSET_CALIBRATION = 7
     CLOSED_LOOP_CONTROL = 8
+    LOCKIN_SPIN = 9
+    ENCODER_DIR_FIND = 10
+    HOMING = 11
+    ENCODER_HALL_POLARITY_CALIBRATION = 12
+    ENCODER_HALL_PHASE_CALIBRATION = 13
+    ANTICOGGING_CALIBRATION = 14
 
 
 class ControlMode(IntEnum):
+    VOLTAGE_CONTROL = 0
     TORQUE_CONTROL = 1
     VELOCITY_CONTROL = 2
     POSITION_CONTROL = 3
 
 
 class InputMode(IntEnum):
+    INACTIVE = 0
     PASSTHROUGH = 1
     VEL_RAMP = 2
+    POS_FILTER = 3
+    MIX_CHANNELS = 4
+    TRAP_TRAJ = 5
+    TORQUE_RAMP = 6
+    MIRROR = 7
+    TUNING = 8
+
+
+class ProcedureResult(IntEnum):
+    """What the last requested state or procedure came to (the heartbeat's Procedure_Result)."""
+
+    SUCCESS = 0
+    BUSY = 1
+    CANCELLED = 2
+    DISARMED = 3
+    NO_RESPONSE = 4
+    POLE_PAIR_CPR_MISMATCH = 5
+    PHASE_RESISTANCE_OUT_OF_RANGE = 6
+    PHASE_INDUCTANCE_OUT_OF_RANGE = 7
+    UNBALANCED_PHASES = 8
+    INVALID_MOTOR_TYPE = 9
+    ILLEGAL_HALL_STATE = 10
+    TIMEOUT = 11
+    HOMING_WITHOUT_ENDSTOP = 12
+    INVALID_STATE = 13
+    NOT_CALIBRATED = 14
+    NOT_CONVERGING = 15
+
+
+class RebootAction(IntEnum):
+    REBOOT = 0
+    SAVE_CONFIGURATION = 1
+    ERASE_CONFIGURATION = 2
+    ENTER_DFU_MODE = 3
 
 
 class AxisError(IntFlag):
-    """Firmware 0.6 error bits the simulator raises."""
+    """Firmware 0.6 error bits (Axis_Error, Active_Errors, Disarm_Reason)."""
 
     NONE = 0
+    INITIALIZING = 0x00000001
+    SYSTEM_LEVEL = 0x00000002
+    TIMING_ERROR = 0x00000004
+    MISSING_ESTIMATE = 0x00000008
+    BAD_CONFIG = 0x00000010
+    DRV_FAULT = 0x00000020
     MISSING_INPUT = 0x00000040
+    DC_BUS_OVER_VOLTAGE = 0x00000100
+    DC_BUS_UNDER_VOLTAGE = 0x00000200
+    DC_BUS_OVER_CURRENT = 0x00000400
+    DC_BUS_OVER_REGEN_CURRENT = 0x00000800
+    CURRENT_LIMIT_VIOLATION = 0x00001000
+    MOTOR_OVER_TEMP = 0x00002000
+    INVERTER_OVER_TEMP = 0x00004000
+    VELOCITY_LIMIT_VIOLATION = 0x00008000
+    POSITION_LIMIT_VIOLATION = 0x00010000
     WATCHDOG_TIMER_EXPIRED = 0x01000000
     ESTOP_REQUESTED = 0x02000000
+    SPINOUT_DETECTED = 0x04000000
+    BRAKE_RESISTOR_DISARMED = 0x08000000
+    THERMISTOR_DISCONNECTED = 0x10000000
+    CALIBRATION_ERROR = 0x40000000
 
 
 def error_names(bits: int) -> str:
@@ -290,10 +413,16 @@ class Codec:
             return _new_frame(Frame, (can_id >> CMD_BITS, command, {}, True, message.timestamp))
         data = message.data
         if len(data) != spec.length:
-            raise ProtocolError(
-                f"frame 0x{can_id:03X} ({spec.name}): length {len(data)}, expected {spec.length}",
-                "wrong_length",
-            )
+            if not data and command in REQUESTS:
+                # The firmware treats an empty data frame as the RTR request.
+                return _new_frame(Frame, (can_id >> CMD_BITS, command, {}, True, message.timestamp))
+            if SHORT_LENGTHS.get(command) != len(data):
+                raise ProtocolError(
+                    f"frame 0x{can_id:03X} ({spec.name}): length {len(data)}, "
+                    f"expected {spec.length}",
+                    "wrong_length",
+                )
+            data = bytes(data) + bytes(spec.length - len(data))
         try:
             if layout is not None:
                 signals = layout.unpack(data)

@@ -6,6 +6,7 @@ import re
 import struct
 
 import can
+import cantools
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -60,9 +61,9 @@ def test_ids_split_and_join():
             "frame 0x02D (Set_Input_Vel): length 5, expected 8",
         ),
         (
-            can.Message(arbitration_id=0x025, data=bytes(8), is_extended_id=False),
+            can.Message(arbitration_id=0x028, data=bytes(8), is_extended_id=False),
             "unknown_id",
-            "unknown command 0x05",
+            "unknown command 0x08",
         ),
         (
             can.Message(
@@ -107,35 +108,32 @@ def test_rtr_request_decodes_as_remote():
 
 
 finite32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
-u32 = st.integers(0, 2**32 - 1)
+
+
+def _signal_strategy(signal):
+    """Values a signal can carry, read from its DBC entry (scaled integers as raw * scale)."""
+    if signal.is_float:
+        return finite32
+    low = -(2 ** (signal.length - 1)) if signal.is_signed else 0
+    high = 2 ** (signal.length - 1) - 1 if signal.is_signed else 2**signal.length - 1
+    raw = st.integers(low, high)
+    if signal.scale == 1 and signal.offset == 0:
+        return raw
+    return raw.map(lambda r: r * signal.scale + signal.offset)
+
+
 SIGNAL_VALUES = {
-    Command.HEARTBEAT: st.fixed_dictionaries(
-        {
-            "Axis_Error": u32,
-            "Axis_State": st.integers(0, 255),
-            "Procedure_Result": st.integers(0, 255),
-            "Trajectory_Done_Flag": st.integers(0, 1),
-        }
-    ),
-    Command.ESTOP: st.just({}),
-    Command.GET_ERROR: st.fixed_dictionaries({"Active_Errors": u32, "Disarm_Reason": u32}),
-    Command.SET_AXIS_STATE: st.fixed_dictionaries({"Axis_Requested_State": u32}),
-    Command.GET_ENCODER_ESTIMATES: st.fixed_dictionaries(
-        {"Pos_Estimate": finite32, "Vel_Estimate": finite32}
-    ),
-    Command.SET_CONTROLLER_MODE: st.fixed_dictionaries({"Control_Mode": u32, "Input_Mode": u32}),
-    Command.SET_INPUT_VEL: st.fixed_dictionaries(
-        {"Input_Vel": finite32, "Input_Torque_FF": finite32}
-    ),
-    Command.SET_LIMITS: st.fixed_dictionaries(
-        {"Velocity_Limit": finite32, "Current_Limit": finite32}
-    ),
-    Command.CLEAR_ERRORS: st.fixed_dictionaries({"Identify": st.integers(0, 255)}),
+    command: st.fixed_dictionaries(
+        {s.name: _signal_strategy(s) for s in CODEC.message(command).signals}
+    )
+    for command in Command
 }
 
 
-def test_every_command_has_a_strategy():
-    assert set(SIGNAL_VALUES) == set(Command)
+def test_every_message_of_the_dbc_is_a_command():
+    database = cantools.database.load_file(str(protocol.DBC_PATH), strict=True)
+    assert {m.frame_id for m in database.messages} == {int(c) for c in Command}
+    assert len(Command) == 28  # 0x00..0x1F without 0x08, 0x0A, 0x10, 0x1E
 
 
 @given(
@@ -216,7 +214,7 @@ def test_encode_refuses_what_is_not_a_signal_value():
     with pytest.raises(ProtocolError, match="Input_Vel") as raised:
         CODEC.encode(Command.SET_INPUT_VEL, 1, {"Input_Vel": "fast", "Input_Torque_FF": 0.0})
     with pytest.raises(ProtocolError, match="not in the DBC") as raised:
-        CODEC.encode(0x05, 1, {})  # type: ignore[arg-type]
+        CODEC.encode(0x08, 1, {})  # type: ignore[arg-type]
     assert raised.value.kind == "unknown_id"
     with pytest.raises(ProtocolError, match="Velocity_Limit = inf") as raised:
         CODEC.encode(Command.SET_LIMITS, 1, {"Velocity_Limit": math.inf, "Current_Limit": 1.0})
@@ -240,3 +238,74 @@ def test_frames_are_python_can_messages_whose_copies_are_independent(fill_slots,
     for slot in can.Message.__slots__:  # a python-can slot we do not fill would raise here
         if slot != "__weakref__":
             assert getattr(duplicate, slot) == getattr(message, slot) or slot == "data"
+
+
+REFERENCE_DBC = "/work/shared/reference-data/odrive-cansimple-0.6.10.dbc"
+
+
+def _layout(message, prefix=""):
+    signals = sorted(
+        (
+            s.name,
+            s.start,
+            s.length,
+            s.byte_order,
+            s.is_signed,
+            s.is_float,
+            s.scale,
+            s.offset,
+            s.is_multiplexer,
+            tuple(sorted((int(k), str(v)) for k, v in (s.choices or {}).items())),
+        )
+        for s in message.signals
+    )
+    return message.frame_id, message.name.removeprefix(prefix), message.length, signals
+
+
+def test_every_layout_equals_the_reference_dbc_of_firmware_0_6_10():
+    reference = cantools.database.load_file(REFERENCE_DBC, strict=True)
+    theirs = {
+        m.frame_id: _layout(m, "Axis0_") for m in reference.messages if m.name.startswith("Axis0_")
+    }
+    ours = {
+        m.frame_id: _layout(m) for m in cantools.database.load_file(str(protocol.DBC_PATH)).messages
+    }
+    assert len(theirs) == 28
+    assert ours == theirs
+
+
+def _data(can_id, data):
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+
+
+def test_lengths_the_firmware_accepts_decode():
+    # Set_Axis_State with 4 bytes (ODrive's ROS 2 driver), node 2: CLOSED_LOOP_CONTROL.
+    frame = CODEC.decode(_data(0x047, struct.pack("<I", 8)))
+    assert frame.command is Command.SET_AXIS_STATE and frame.signals == {"Axis_Requested_State": 8}
+    frame = CODEC.decode(_data(0x038, b""))  # Clear_Errors without Identify, node 1
+    assert frame.command is Command.CLEAR_ERRORS and frame.signals == {"Identify": 0}
+    for can_id in (0x034, 0x020, 0x03D, 0x026):  # Get_Iq, Get_Version, Get_Powers, Address
+        frame = CODEC.decode(_data(can_id, b""))
+        assert frame.remote and frame.node == 1 and frame.command == can_id & 0x1F
+    for dlc in (0, 3, 8):
+        message = can.Message(
+            arbitration_id=0x037, is_remote_frame=True, dlc=dlc, is_extended_id=False
+        )
+        assert CODEC.decode(message).remote
+
+
+@pytest.mark.parametrize(
+    ("can_id", "data"),
+    [
+        (0x047, bytes(5)),  # Set_Axis_State: 4 or 8 bytes, nothing else
+        (0x047, b""),
+        (0x038, bytes(2)),  # Clear_Errors: 0 or 1
+        (0x02D, bytes(4)),  # Set_Input_Vel keeps its 8
+        (0x021, b""),  # a heartbeat is not a request
+        (0x02C, b""),  # nor is Set_Input_Pos
+    ],
+)
+def test_other_lengths_stay_refused(can_id, data):
+    with pytest.raises(ProtocolError) as raised:
+        CODEC.decode(_data(can_id, data))
+    assert raised.value.kind == "wrong_length"
