@@ -1,8 +1,11 @@
-"""One ODrive-like axis: state machine, velocity loop, ramp, limits, encoder, watchdog.
+"""One ODrive-like axis: the state machine, the controller, the wheel's motion, encoder, watchdog.
 
 Motor units throughout: [rev], [rev/s]. The velocity loop is a first-order lag with time
-constant ``tau`` behind the (ramped, limited) setpoint. In IDLE the motor is unpowered and the
-wheel coasts to rest with the same lag.
+constant tau = J' / vel_gain behind the velocity command (J' the reflected inertia in
+[Nm/(rev/s^2)]), so Set_Vel_Gains changes how fast the wheel follows; in torque control the
+torque accelerates the inertia against friction. In IDLE the motor is unpowered and the wheel
+coasts to rest with the lag. The torque the motor makes is what the motion needs (see
+:mod:`firmware_sim.electrical`).
 """
 
 from __future__ import annotations
@@ -10,22 +13,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from firmware_sim.control import Controller, Settings
+from firmware_sim.electrical import TWO_PI, MotorModel, Readings, Thermal, readings
+from firmware_sim.states import StateMachine
 from mecanum import config
-from mecanum.protocol import AxisError, AxisState, Command, ControlMode, Frame, InputMode
+from mecanum.protocol import AxisError, AxisState, ControlMode, InputMode
 
 _CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
-_SET_INPUT_VEL = Command.SET_INPUT_VEL
+_FAST_INPUTS = frozenset({InputMode.PASSTHROUGH, InputMode.VEL_RAMP})
 
 
 @dataclass
 class AxisParams:
-    """The drive's configuration [s, rev/s, rev/s^2, counts/rev]."""
+    """The drive's configuration [s, rev/s, rev/s^2, counts/rev]; None: watchdog off."""
 
     time_constant: float
     vel_limit: float
     vel_ramp_rate: float
     counts_per_rev: int
-    watchdog_timeout: float
+    watchdog_timeout: float | None
+    drive: config.Drive | None = None
 
     @classmethod
     def of(cls, drive: config.Drive) -> AxisParams:
@@ -35,115 +42,200 @@ class AxisParams:
             drive.vel_ramp_rate,
             drive.counts_per_rev,
             drive.watchdog_timeout,
+            drive,
         )
 
 
 class Axis:
-    """One axis: frames in through :meth:`handle`, time through :meth:`advance`."""
+    """One axis: frames in through the handlers, time through :meth:`advance`."""
 
     def __init__(self, node: int, params: AxisParams) -> None:
+        drive = params.drive or config.Drive()
         self.node = node
         self.params = params
-        self.state = AxisState.IDLE
-        self.control_mode = ControlMode.POSITION_CONTROL  # the firmware's default
-        self.input_mode = InputMode.PASSTHROUGH
-        self.input_vel = 0.0
-        self.setpoint = 0.0
+        self.motor = MotorModel.of(drive)
+        self.inertia_rev = self.motor.inertia * TWO_PI
+        """Reflected inertia as the firmware counts it [Nm/(rev/s^2)]."""
+        self.saved = Settings.of(drive, self.inertia_rev)
+        self.saved.vel_limit = params.vel_limit
+        self.saved.vel_ramp_rate = params.vel_ramp_rate
+        self.saved.vel_gain = self.inertia_rev / params.time_constant
+        self.states = StateMachine(drive.calibration_time, drive.homing_time, drive.calibrated)
+        self.control = Controller(self.saved.copy())
         self.velocity = 0.0
         self.position = 0.0
-        self.errors = AxisError.NONE
-        self.disarm_reason = AxisError.NONE
-        self.current_limit = 10.0
+        self.torque = 0.0
+        """The torque the motor made over the last step [Nm]."""
+        self.thermal = Thermal()
+        self._thermal_at = 0.0
         self.last_frame = 0.0
-        self.watchdog_enabled = True
+        self.watchdog_enabled = params.watchdog_timeout is not None
         self.disarmed_at: float | None = None
         """When the axis last disarmed itself (watchdog or Estop) [s]."""
         self.disturbance = 0.0
         """Actuation noise added to the velocity the loop achieves [rev/s] (only while armed)."""
+        self.offline_until: float | None = None
+        """While rebooting: the axis neither sends nor handles frames until then [s]."""
         self._lag_dt = -1.0
         self._lag = 0.0
-        self._update_mode()
+        self._time_constant = params.time_constant
+        self.update_mode()
 
-    def _update_mode(self) -> None:
+    # -- what the rest of the simulator reads -------------------------------------------
+    @property
+    def state(self) -> AxisState:
+        return self.states.state
+
+    @property
+    def errors(self) -> int:
+        return self.states.errors
+
+    @property
+    def input_vel(self) -> float:
+        return self.control.input_vel
+
+    def update_mode(self) -> None:
         """Derived flags, recomputed when a frame changes them rather than every tick."""
-        self._armed = self.state is _CLOSED_LOOP
-        self._follows_velocity = self._armed and self.control_mode is ControlMode.VELOCITY_CONTROL
-        self._ramped = self.input_mode is InputMode.VEL_RAMP
-        limit = self.params.vel_limit
-        self._target = max(-limit, min(limit, self.input_vel))
+        control = self.control
+        self._armed = self.states.state is _CLOSED_LOOP
+        velocity_mode = control.control_mode is ControlMode.VELOCITY_CONTROL
+        self._fast = self._armed and velocity_mode and control.input_mode in _FAST_INPUTS
+        self._ramped = control.input_mode is InputMode.VEL_RAMP
+        self._torque_mode = control.control_mode is ControlMode.TORQUE_CONTROL
+        limit = control.settings.vel_limit
+        self._target = max(-limit, min(limit, control.input_vel))
+        gain = control.settings.vel_gain
+        time_constant = self.inertia_rev / gain if gain > 0 else math.inf
+        if time_constant != self._time_constant:
+            self._time_constant = time_constant
+            self._lag_dt = -1.0
+        if self._armed and not control.supported:
+            self.disarm(AxisError.BAD_CONFIG)
 
-    def handle(self, frame: Frame, t: float) -> bool:
-        """Apply a host frame addressed to this node; every such frame feeds the watchdog.
+    # -- commands ------------------------------------------------------------------------
+    def set_input_vel(self, velocity: float, torque_ff: float) -> None:
+        control = self.control
+        control.input_vel = velocity
+        control.input_torque = torque_ff
+        limit = control.settings.vel_limit
+        self._target = max(-limit, min(limit, velocity))
 
-        Returns False for a value the drive does not accept (an unknown state or mode).
-        """
-        self.last_frame = t
-        command, signals = frame.command, frame.signals
-        accepted = True
-        if command is _SET_INPUT_VEL:  # the frame of every period: only the target changes
-            self.input_vel = float(signals["Input_Vel"])
-            limit = self.params.vel_limit
-            self._target = max(-limit, min(limit, self.input_vel))
-            return True
-        if command is Command.SET_AXIS_STATE:
-            requested = int(signals["Axis_Requested_State"])
-            if requested == _CLOSED_LOOP:
-                if not self.errors:
-                    self.state = _CLOSED_LOOP
-                    self.setpoint = self.velocity
-                    self.input_vel = 0.0
-            elif requested == AxisState.IDLE:
-                self.state = AxisState.IDLE
-            else:
-                accepted = False
-        elif command is Command.SET_CONTROLLER_MODE:
-            try:
-                control_mode = ControlMode(int(signals["Control_Mode"]))
-                input_mode = InputMode(int(signals["Input_Mode"]))
-            except ValueError:
-                accepted = False
-            else:
-                self.control_mode, self.input_mode = control_mode, input_mode
-        elif command is Command.SET_LIMITS:
-            self.params.vel_limit = abs(float(signals["Velocity_Limit"]))
-            self.current_limit = float(signals["Current_Limit"])
-        elif command is Command.CLEAR_ERRORS:
-            self.errors = AxisError.NONE
-        elif command is Command.ESTOP:
-            self._disarm(AxisError.ESTOP_REQUESTED)
-        self._update_mode()
+    def request_state(self, requested: int, t: float) -> bool:
+        """Set_Axis_State: True when acted on, False when refused (see Procedure_Result)."""
+        was_armed = self._armed
+        if requested == _CLOSED_LOOP and not self.control.supported and not self.errors:
+            self.disarm(AxisError.BAD_CONFIG)
+            return False
+        accepted = self.states.request(requested, t)
+        if self.states.armed and not was_armed:
+            self.control.reset(self.position, self.velocity)
+        self.update_mode()
         return accepted
 
-    def _disarm(self, error: AxisError) -> None:
-        self.errors |= error
-        self.disarm_reason = error
-        self.state = AxisState.IDLE
-        self._update_mode()
+    def set_absolute_position(self, position: float) -> None:
+        delta = position - self.position
+        self.position = position
+        self.control.shift(delta)
 
+    def disarm(self, error: AxisError) -> None:
+        self.states.disarm(error)
+        self._armed = self._fast = False
+
+    # -- time ----------------------------------------------------------------------------
     def advance(self, t: float, dt: float) -> None:
         """Integrate from t - dt to t."""
-        watchdog = self.params.watchdog_timeout
-        if self._armed and self.watchdog_enabled and t - self.last_frame > watchdog:
-            self._disarm(AxisError.WATCHDOG_TIMER_EXPIRED)
-            self.disarmed_at = t
-        if self._follows_velocity:
+        if self._armed:
+            watchdog = self.params.watchdog_timeout
+            if self.watchdog_enabled and watchdog is not None and t - self.last_frame > watchdog:
+                self.disarm(AxisError.WATCHDOG_TIMER_EXPIRED)
+                self.disarmed_at = t
+        elif self.states.procedure_ends is not None:
+            done = self.states.finish_due(t)
+            if done is AxisState.HOMING:
+                self.set_absolute_position(0.0)
+        previous = self.velocity
+        control = self.control
+        if self._fast:
             if self._ramped:
-                step = self.params.vel_ramp_rate * dt
-                change = self._target - self.setpoint
-                self.setpoint += step if change > step else -step if change < -step else change
+                step = control.settings.vel_ramp_rate * dt
+                change = self._target - control.vel_setpoint
+                control.vel_setpoint += (
+                    step if change > step else -step if change < -step else change
+                )
             else:
-                self.setpoint = self._target
-        elif not self._armed:
-            self.setpoint = 0.0  # unpowered: the wheel coasts to rest
-        achieved = self.setpoint + self.disturbance if self._armed else 0.0
+                control.vel_setpoint = self._target
+            achieved = control.vel_setpoint + self.disturbance
+        elif self._armed:
+            control.update(t, dt)
+            if self._torque_mode:
+                self._torque_step(dt)
+                return
+            achieved = control.velocity_command(self.position) + self.disturbance
+        else:
+            control.vel_setpoint = 0.0  # unpowered: the wheel coasts to rest
+            achieved = 0.0
         if dt != self._lag_dt:
             self._lag_dt = dt
-            self._lag = 1.0 - math.exp(-dt / self.params.time_constant)
-        previous = self.velocity
-        self.velocity = previous + (achieved - previous) * self._lag
-        self.position += 0.5 * (previous + self.velocity) * dt
+            self._lag = 1.0 - math.exp(-dt / self._time_constant)
+        velocity = previous + (achieved - previous) * self._lag
+        self.velocity = velocity
+        self.position += 0.5 * (previous + velocity) * dt
+        if self._armed:
+            # The torque this motion took: J alpha plus friction, at the step's mean speed.
+            omega = (previous + velocity) * math.pi
+            self.torque = self.inertia_rev * (velocity - previous) / dt + self.motor.friction(omega)
+        else:
+            self.torque = 0.0
 
+    def _torque_step(self, dt: float) -> None:
+        """Torque control: the (limited) torque setpoint accelerates the inertia."""
+        motor, settings = self.motor, self.control.settings
+        bound = motor.torque_constant * settings.current_limit
+        torque = max(-bound, min(bound, self.control.torque_setpoint))
+        previous = self.velocity
+        friction = motor.friction(previous * TWO_PI)
+        if abs(previous) >= settings.vel_limit and torque * previous > 0:
+            torque = min(abs(torque), abs(friction)) * (1.0 if previous > 0 else -1.0)
+        velocity = previous + (torque - friction) / self.inertia_rev * dt
+        self.velocity = velocity
+        self.position += 0.5 * (previous + velocity) * dt
+        self.torque = torque
+
+    # -- measurements --------------------------------------------------------------------
     def encoder_estimate(self) -> tuple[float, float]:
         """(Pos_Estimate [rev], quantized to the encoder's counts; Vel_Estimate [rev/s])."""
         cpr = self.params.counts_per_rev
         return math.floor(self.position * cpr) / cpr, self.velocity
+
+    def readings(self) -> Readings:
+        return readings(self.motor, self.torque, self.velocity)
+
+    def torque_target(self) -> float:
+        """What the controller asks of the motor [Nm] (the torque setpoint in torque control)."""
+        if not self._armed:
+            return 0.0
+        if self._torque_mode:
+            return self.control.torque_setpoint
+        return self.torque
+
+    def temperatures(self, t: float) -> tuple[float, float]:
+        """(FET, motor) [degC], the loss taken as the present one since the last reading."""
+        if t > self._thermal_at:
+            iq = self.torque / self.motor.torque_constant
+            self.thermal.advance(self.motor.copper_loss(iq), t - self._thermal_at)
+            self._thermal_at = t
+        return self.thermal.fet, self.thermal.motor
+
+    def reboot(self, t: float, restart_time: float) -> None:
+        """The firmware restarts: IDLE, errors cleared, saved settings, position counted anew."""
+        self.states = StateMachine(
+            self.states.calibration_time,
+            self.states.homing_time,
+            self.states.motor_calibrated and self.states.encoder_calibrated,
+        )
+        self.control = Controller(self.saved.copy())
+        self.position = 0.0
+        self.torque = 0.0
+        self.offline_until = t + restart_time
+        self.last_frame = t
+        self.update_mode()

@@ -1,7 +1,9 @@
 """Four simulated axes behind one bus: the motor-driver process.
 
 Time comes from the caller (lockstep or wall clock); the axes and the plant advance in integer
-ticks of ``drive.physics_step``, so a run is deterministic for a seed.
+ticks of ``drive.physics_step``, so a run is deterministic for a seed. Every frame addressed to
+an axis feeds its watchdog, decoded or not, as in the firmware; what each message does is in
+:mod:`firmware_sim.handlers`.
 """
 
 from __future__ import annotations
@@ -14,19 +16,37 @@ from collections.abc import Sequence
 import can
 
 from firmware_sim.axis import Axis, AxisParams
+from firmware_sim.handlers import COMMANDS, REPLIES, reboot_action
 from firmware_sim.plant import Plant
 from mecanum import config
+from mecanum.errors import ProtocolError
 from mecanum.kinematics import WHEELS, Wheel, inverse
 from mecanum.noise import OrnsteinUhlenbeck
-from mecanum.protocol import Codec, Command, WheelScaling
-from mecanum.reception import pending_frames
+from mecanum.protocol import CMD_BITS, DRIVE_TO_HOST, Codec, Command, RebootAction, WheelScaling
 
 log = logging.getLogger(__name__)
 
 _HEARTBEAT = Command.HEARTBEAT
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
-_DRIVE_TO_HOST = frozenset({Command.HEARTBEAT, Command.GET_ENCODER_ESTIMATES, Command.GET_ERROR})
-"""Messages only a drive sends: one arriving at a drive is counted, not obeyed."""
+_SET_INPUT_VEL = Command.SET_INPUT_VEL
+_REBOOT = Command.REBOOT
+_ADDRESS = Command.ADDRESS
+BROADCAST_NODE = 0x3F
+"""Address discovery sent to node 0x3F reaches every drive."""
+
+
+def cyclic_periods(drive: config.Drive) -> dict[Command, float]:
+    """Each cyclic message's period [s] (0: not sent), as the firmware's ``*_msg_rate_ms``."""
+    return {
+        Command.HEARTBEAT: drive.heartbeat_period,
+        Command.GET_ENCODER_ESTIMATES: drive.encoder_period,
+        Command.GET_ERROR: drive.error_period,
+        Command.GET_IQ: drive.iq_period,
+        Command.GET_TEMPERATURE: drive.temperature_period,
+        Command.GET_BUS_VOLTAGE_CURRENT: drive.bus_voltage_period,
+        Command.GET_TORQUES: drive.torques_period,
+        Command.GET_POWERS: drive.powers_period,
+    }
 
 
 class FirmwareNode:
@@ -53,10 +73,17 @@ class FirmwareNode:
         if noise and spec is not None and spec.q > 0:
             self.noise = OrnsteinUhlenbeck(spec.q, spec.k, drive.physics_step, spec.seed)
         self.dt = drive.physics_step
-        self.encoder_every = max(1, round(drive.encoder_period / self.dt))
-        self.heartbeat_every = max(1, round(drive.heartbeat_period / self.dt))
+        self.reboot_time = drive.reboot_time
+        self.cyclic_every = {
+            command: max(1, round(period / self.dt))
+            for command, period in cyclic_periods(drive).items()
+            if period > 0
+        }
+        """Ticks between two sends of each cyclic message that is on."""
         self.ticks = 0
         self.bad_frames: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        """Frames decoded but not acted on, by kind (a refused state request, an RxSdo...)."""
         self.frames_rx = 0
         self.frames_tx = 0
         self.send_errors = 0
@@ -64,7 +91,7 @@ class FirmwareNode:
         """Drives without power: they neither send nor handle frames (fault injection)."""
         self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
         self._wheel_factors = [self.scaling.to_wheel(w, 1.0) for w in WHEELS]
-        self._cyclic_every = math.gcd(self.encoder_every, self.heartbeat_every)
+        self._cyclic_every = math.gcd(*self.cyclic_every.values()) if self.cyclic_every else 0
 
     def silence(self, node: int | None = None) -> None:
         """Cut one drive (or all of them, ``node=None``) off the bus."""
@@ -85,24 +112,67 @@ class FirmwareNode:
 
     def poll(self) -> None:
         """Handle every frame waiting on the bus (bad ones are counted and ignored)."""
-        axes, silent = self.axes, self.silent_nodes
-        for frame in pending_frames(self.bus, self.codec, self):
-            axis = axes.get(frame.node)
-            if axis is None or frame.node in silent:
-                continue  # another device on the bus, or a drive without power
-            command = frame.command
-            if frame.remote:
-                if command is _ENCODER_ESTIMATES:
-                    self._send_encoder(axis)
-                elif command is _HEARTBEAT:
-                    self._send_heartbeat(axis)
-                axis.last_frame = self.t
+        axes, silent, t = self.axes, self.silent_nodes, self.t
+        recv, decode = self.bus.recv, self.codec.decode
+        while True:
+            message = recv(timeout=0.0)
+            if message is None:
+                return
+            self.frames_rx += 1
+            can_id = message.arbitration_id
+            axis = None
+            if not (message.is_extended_id or message.is_error_frame):
+                axis = axes.get(can_id >> CMD_BITS)
+                if axis is not None and axis.offline_until is not None:
+                    if t < axis.offline_until:
+                        continue  # rebooting: not on the bus
+                    axis.offline_until = None
+                if axis is not None and can_id >> CMD_BITS not in silent:
+                    axis.last_frame = t  # any frame addressed to the axis feeds its watchdog
+            try:
+                frame = decode(message)
+            except ProtocolError as exc:
+                self.bad_frames[exc.kind] += 1
                 continue
-            if command in _DRIVE_TO_HOST:
+            if frame.node in silent:
+                continue  # a drive without power
+            command = frame.command
+            if axis is None:
+                if command is _ADDRESS and frame.node == BROADCAST_NODE and frame.remote:
+                    for other, target in axes.items():
+                        if other not in silent and target.offline_until is None:
+                            self._reply(target, _ADDRESS)
+                continue  # another device on the bus
+            remote = frame.remote
+            if command is _SET_INPUT_VEL and not remote:  # every period's frame: to the axis
+                signals = frame.signals
+                axis.set_input_vel(signals["Input_Vel"], signals["Input_Torque_FF"])
+                continue
+            if remote:
+                if command in REPLIES:
+                    self._reply(axis, command)
+                else:
+                    self.refused["request_of_a_command"] += 1
+                continue
+            if command in DRIVE_TO_HOST:
                 self.bad_frames["unexpected_direction"] += 1
                 continue
-            if not axis.handle(frame, self.t):
-                self.bad_frames["invalid_value"] += 1
+            if command is _REBOOT:
+                action = reboot_action(axis, frame.signals)
+                if isinstance(action, RebootAction):
+                    axis.reboot(t, self.reboot_time)
+                else:
+                    self._count(action)
+                continue
+            refusal = COMMANDS[command](axis, frame.signals, t)
+            if refusal is not None:
+                self._count(refusal)
+
+    def _count(self, kind: str) -> None:
+        if kind == "invalid_value":
+            self.bad_frames[kind] += 1  # a value outside the DBC's table: a damaged frame
+        else:
+            self.refused[kind] += 1
 
     def step(self, t: float) -> None:
         """Handle pending frames, then advance to time t [s], emitting the cyclic frames."""
@@ -129,7 +199,7 @@ class FirmwareNode:
                 ),
                 dt,
             )
-            if self.ticks % cyclic_every == 0:
+            if cyclic_every and self.ticks % cyclic_every == 0:
                 self._cyclic()
         if self.ticks == 0 and target == 0:
             self._cyclic()
@@ -144,17 +214,20 @@ class FirmwareNode:
             self._wheel_axes[wheel][1].disturbance = self.scaling.to_motor(wheel, speed)
 
     def _cyclic(self) -> None:
-        heartbeat = self.ticks % self.heartbeat_every == 0
-        encoder = self.ticks % self.encoder_every == 0
-        if not (heartbeat or encoder):
+        ticks = self.ticks
+        due = [c for c, every in self.cyclic_every.items() if ticks % every == 0]
+        if not due:
             return
+        now = self.t
         for node, axis in self.axes.items():
             if node in self.silent_nodes:
                 continue
-            if heartbeat:
-                self._send_heartbeat(axis)
-            if encoder:
-                self._send_encoder(axis)
+            if axis.offline_until is not None:
+                if now < axis.offline_until:
+                    continue  # rebooting: the heartbeats pause
+                axis.offline_until = None
+            for command in due:
+                self._reply(axis, command)
 
     def _send(self, message: can.Message) -> None:
         try:
@@ -164,16 +237,7 @@ class FirmwareNode:
             self.send_errors += 1
             log.debug("firmware send failed: %s", exc)
 
-    def _send_heartbeat(self, axis: Axis) -> None:
-        signals = {
-            "Axis_Error": int(axis.errors),
-            "Axis_State": int(axis.state),
-            "Procedure_Result": 0,
-            "Trajectory_Done_Flag": 0,
-        }
-        self._send(self.codec.encode(_HEARTBEAT, axis.node, signals, self.t))
-
-    def _send_encoder(self, axis: Axis) -> None:
-        position, velocity = axis.encoder_estimate()
-        signals = {"Pos_Estimate": position, "Vel_Estimate": velocity}
-        self._send(self.codec.encode(_ENCODER_ESTIMATES, axis.node, signals, self.t))
+    def _reply(self, axis: Axis, command: Command) -> None:
+        """Send ``command``'s message of ``axis`` (a cyclic send, or the answer to a request)."""
+        signals = REPLIES[command](axis, self.t)
+        self._send(self.codec.encode(command, axis.node, signals, self.t))

@@ -286,14 +286,55 @@ class Drive(Section):
     current_limit: Real = _field(10.0, "Drive current limit, sent with Set_Limits [A].", gt=0)
     counts_per_rev: StrictInt = _field(8192, "Encoder resolution [counts/rev].", ge=1)
     encoder_period: Real = _field(
-        0.01, "Period of the cyclic Get_Encoder_Estimates [s].", ge=0.001, le=1
+        0.01,
+        "Period of the cyclic Get_Encoder_Estimates (the drive's encoder_msg_rate_ms) [s]; 0: off.",
+        ge=0,
+        le=1,
     )
-    heartbeat_period: Real = _field(0.1, "Period of the cyclic Heartbeat [s].", ge=0.001, le=10)
-    watchdog_timeout: Real = _field(
+    heartbeat_period: Real = _field(
+        0.1, "Period of the cyclic Heartbeat (heartbeat_msg_rate_ms) [s]; 0: off.", ge=0, le=10
+    )
+    error_period: Real = _field(0.0, "Period of the cyclic Get_Error [s]; 0: off.", ge=0, le=10)
+    iq_period: Real = _field(0.0, "Period of the cyclic Get_Iq [s]; 0: off.", ge=0, le=10)
+    temperature_period: Real = _field(
+        0.0, "Period of the cyclic Get_Temperature [s]; 0: off.", ge=0, le=10
+    )
+    bus_voltage_period: Real = _field(
+        0.0, "Period of the cyclic Get_Bus_Voltage_Current [s]; 0: off.", ge=0, le=10
+    )
+    torques_period: Real = _field(0.0, "Period of the cyclic Get_Torques [s]; 0: off.", ge=0, le=10)
+    powers_period: Real = _field(0.0, "Period of the cyclic Get_Powers [s]; 0: off.", ge=0, le=10)
+    watchdog_timeout: Real | None = _field(
         0.2,
-        "A drive with no frame for this long disarms (WATCHDOG_TIMER_EXPIRED) [s].",
+        "A drive with no frame for this long disarms (WATCHDOG_TIMER_EXPIRED) [s]; null: off.",
         gt=0,
         le=10,
+    )
+    bus_voltage: Real = _field(24.0, "DC bus voltage of the simulated drives [V].", gt=0, le=100)
+    torque_constant: Real = _field(0.083, "Motor torque constant Kt [Nm/A].", gt=0, le=10)
+    phase_resistance: Real = _field(0.05, "Motor phase resistance [ohm].", ge=0, le=100)
+    inertia: Real = _field(
+        2e-4, "Inertia at the motor shaft, wheel and its share of the load included [kg m^2].",
+        gt=0, le=10,
+    )  # fmt: skip
+    viscous_friction: Real = _field(
+        1e-4, "Viscous friction at the motor shaft [Nm s/rad].", ge=0, le=10
+    )
+    coulomb_friction: Real = _field(0.01, "Coulomb friction at the motor shaft [Nm].", ge=0, le=10)
+    pos_gain: Real = _field(20.0, "Position loop gain [(rev/s)/rev].", ge=0, le=10000)
+    torque_ramp_rate: Real = _field(0.01, "Setpoint ramp in TORQUE_RAMP mode [Nm/s].", gt=0)
+    input_filter_bandwidth: Real = _field(
+        2.0, "Bandwidth of POS_FILTER input mode [rad/s].", gt=0, le=1000
+    )
+    calibrated: bool = _field(
+        True, "The drives start calibrated (saved calibration); false: they must calibrate first."
+    )
+    calibration_time: Real = _field(
+        0.5, "How long a simulated calibration procedure takes [s].", ge=0, le=60
+    )
+    homing_time: Real = _field(0.5, "How long simulated homing takes [s].", ge=0, le=60)
+    reboot_time: Real = _field(
+        0.3, "How long a simulated drive is off the bus after a Reboot [s].", ge=0, le=60
     )
     physics_step: Real = _field(
         0.002, "Integration step of the simulated axes and plant [s].", ge=1e-5, le=0.01

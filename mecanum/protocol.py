@@ -422,7 +422,7 @@ class Codec:
                     f"expected {spec.length}",
                     "wrong_length",
                 )
-            data = bytes(data) + bytes(spec.length - len(data))
+            data = bytearray(data) + bytes(spec.length - len(data))
         try:
             if layout is not None:
                 signals = layout.unpack(data)

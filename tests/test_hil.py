@@ -221,7 +221,7 @@ def test_bad_frames_on_the_bus_are_counted_and_ignored(short_run):
                 arbitration_id=0x029, data=b"\x00\x00\xc0\x7f\x00\x00\x00\x00", is_extended_id=False
             )
         )
-        intruder.send(can.Message(arbitration_id=0x7E5, data=bytes(8), is_extended_id=False))
+        intruder.send(can.Message(arbitration_id=0x7E8, data=bytes(8), is_extended_id=False))
         intruder.send(can.Message(arbitration_id=0x12345, data=bytes(8), is_extended_id=True))
         run.step()
         counts = run.controller.counters.bad_frames
