@@ -23,3 +23,4 @@ sigma:
   switches: [[10.0, 1], [16.0, 0], [30.0, 1], [36.0, 0]]
 noise: {q: 0.4, k: 0.1, seed: 1}
 controller: {rate_hz: 100}
+drive: {powers_period: 0.05}  # Get_Powers at 20 Hz: the measured energy in summary.json

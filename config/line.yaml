@@ -21,4 +21,5 @@ sigma:
   switches: [[24.0, 1], [34.0, 0]]
 noise: {q: 0.4, k: 0.1, seed: 2}
 controller: {rate_hz: 100}
+drive: {powers_period: 0.05}  # Get_Powers at 20 Hz: the measured energy in summary.json
 supervisor: {min_sagittal_speed: 0.2, fallback_sagittal_speed: 0.08, max_yaw_rate: 2.0}

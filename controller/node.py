@@ -13,7 +13,7 @@ import logging
 import math
 import threading
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -48,9 +48,13 @@ _HEARTBEAT = Command.HEARTBEAT
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
 _SET_INPUT_VEL = Command.SET_INPUT_VEL
 _CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
+_POWERS = Command.GET_POWERS
+_BUS_VOLTAGE_CURRENT = Command.GET_BUS_VOLTAGE_CURRENT
 """Enum members as module constants: a class attribute lookup of a member costs a call."""
-KNOWN_AXIS_STATES = frozenset(range(14))
-"""ODrive's axis states 0..13; anything else in a heartbeat is a damaged frame."""
+KNOWN_AXIS_STATES = frozenset(int(s) for s in AxisState)
+"""The axis states of ODrive's 0.6 value table; anything else in a heartbeat is damaged."""
+_FOREIGN_KIND = {c: c.name.lower() for c in Command}
+"""How a frame the controller does not use is counted in foreign_frames."""
 RECORD_COLUMNS: tuple[str, ...] = (
     "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
     "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
@@ -85,6 +89,13 @@ class DriveView:
     velocity: float = 0.0  # [rev/s]
     fault_reports: int = 0
     """Consecutive heartbeats that reported an error or a state other than closed loop."""
+    encoder_period: float | None = None
+    """The shortest gap between two encoder frames seen during start-up [s]."""
+    power_at: float | None = None
+    power: float = 0.0  # [W] the drive's last reported electrical power
+    energy: float = 0.0  # [J] electrical energy drawn while running
+    power_source: Command | None = None
+    """Get_Powers or Get_Bus_Voltage_Current: the first the drive sends is the one counted."""
 
 
 @dataclass
@@ -94,6 +105,9 @@ class Counters:
     clipped_commands: int = 0
     send_retries: int = 0
     bad_frames: Counter[str] = field(default_factory=Counter)
+    foreign_frames: Counter[str] = field(default_factory=Counter)
+    """Well-formed frames for others on the bus (replies other tools asked for, commands of
+    another host), by message."""
 
 
 class ControllerNode:
@@ -164,6 +178,14 @@ class ControllerNode:
     def tau(self) -> float:
         """Reference time [s]: advances only while running (frozen while paused)."""
         return self.running_steps * self.period
+
+    @property
+    def measured_energy(self) -> float | None:
+        """Electrical energy the drives reported drawing while running [J] (regeneration
+        counts negative); None when no drive reports its power or bus current."""
+        if all(d.power_source is None for d in self.drives.values()):
+            return None
+        return sum(d.energy for d in self.drives.values())
 
     def status(self) -> dict[str, Any]:
         with self._lock:
@@ -252,15 +274,45 @@ class ControllerNode:
         if self.started_at is None:
             self.started_at = t
         missing = [n for n, d in self.drives.items() if d.heartbeat_at is None]
+        timeout = self.scenario.controller.startup_timeout
         if not missing:
-            self._configure_drives(t)
-            self.state = NodeState.ARMING
-            self.phase_since = t
+            unmeasured = self._check_encoder_rates()
+            if not unmeasured:
+                self._configure_drives(t)
+                self.state = NodeState.ARMING
+                self.phase_since = t
+                return
+            if t - self.started_at > timeout:
+                names = ", ".join(self._label(n) for n in unmeasured)
+                raise StartupError(
+                    f"no cyclic Get_Encoder_Estimates from node ID(s) {names} within {timeout} s: "
+                    "set the drive's encoder_msg_rate_ms, or controller.encoder_polling: true"
+                )
             return
-        if t - self.started_at > self.scenario.controller.startup_timeout:
+        if t - self.started_at > timeout:
             names = ", ".join(self._label(n) for n in missing)
-            timeout = self.scenario.controller.startup_timeout
             raise StartupError(f"no heartbeat from node ID(s) {names} within {timeout} s")
+
+    def _check_encoder_rates(self) -> list[int]:
+        """The drives whose encoder period is not measured yet; StartupError for one too slow
+        for ``controller.stale_periods`` (skipped when the controller polls by RTR)."""
+        controller = self.scenario.controller
+        if controller.encoder_polling:
+            return []
+        periods = controller.stale_periods
+        allowed = periods * self.period
+        for node, drive in self.drives.items():
+            period = drive.encoder_period
+            if period is not None and period > allowed + 1e-9:
+                # Half the allowed age leaves room for a lost frame.
+                advice = max(1, int(1000 * allowed / 2))
+                raise StartupError(
+                    f"node {self._label(node)} sends Get_Encoder_Estimates every "
+                    f"{1000 * period:.0f} ms; controller.stale_periods = {periods} allows "
+                    f"{1000 * allowed:.0f} ms: set encoder_msg_rate_ms = {advice} on the "
+                    "drive, or controller.encoder_polling: true"
+                )
+        return [n for n, d in self.drives.items() if d.encoder_period is None]
 
     def _configure_drives(self, t: float, nodes: Sequence[int] | None = None) -> None:
         """Clear errors, set limits and velocity control, arm; ``nodes``: only those drives."""
@@ -378,12 +430,14 @@ class ControllerNode:
     # -- bus -------------------------------------------------------------------------------
     def _drain(self, t: float) -> None:
         drives, counters = self.drives, self.counters
+        starting = self.state is NodeState.STARTING
         for node, command, signals, remote, _ in pending_frames(self.bus, self.codec, counters):
             drive = drives.get(node)
             if drive is None:
                 counters.bad_frames["unexpected_node"] += 1
                 continue
             if remote:
+                counters.foreign_frames[_FOREIGN_KIND[command] + "_request"] += 1
                 continue
             if command is _ENCODER_ESTIMATES:
                 position = signals["Pos_Estimate"]
@@ -391,6 +445,10 @@ class ControllerNode:
                 if not self._plausible(drive, t, position, velocity):
                     counters.bad_frames["implausible"] += 1
                     continue
+                if starting and drive.encoder_at is not None and t > drive.encoder_at:
+                    gap = t - drive.encoder_at
+                    if drive.encoder_period is None or gap < drive.encoder_period:
+                        drive.encoder_period = gap
                 drive.encoder_at = t
                 drive.position = position
                 drive.velocity = velocity
@@ -404,7 +462,31 @@ class ControllerNode:
                 drive.errors = int(signals["Axis_Error"])
                 faulty = bool(drive.errors) or state != _CLOSED_LOOP
                 drive.fault_reports = drive.fault_reports + 1 if faulty else 0
-            # host-bound commands from another host, or Get_Error replies: nothing to do
+            elif command is _POWERS or command is _BUS_VOLTAGE_CURRENT:
+                self._measure_power(drive, command, signals, t)
+            else:  # replies other tools asked for, or commands from another host
+                counters.foreign_frames[_FOREIGN_KIND[command]] += 1
+        if self.scenario.controller.encoder_polling and self.state is not NodeState.STOPPED:
+            for node in drives:
+                self._send(self.codec.request(_ENCODER_ESTIMATES, node, t))
+
+    def _measure_power(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Integrate a drive's reported electrical power while running (trapezoids) [J]."""
+        if drive.power_source is None:
+            drive.power_source = command
+        elif drive.power_source is not command:
+            self.counters.foreign_frames[_FOREIGN_KIND[command]] += 1
+            return
+        if command is _POWERS:
+            power = signals["Electrical_Power"]
+        else:
+            power = signals["Bus_Voltage"] * signals["Bus_Current"]
+        running = self.state is NodeState.RUNNING or self.state is NodeState.PAUSED
+        if running and drive.power_at is not None and t > drive.power_at:
+            drive.energy += 0.5 * (drive.power + power) * (t - drive.power_at)
+        drive.power_at, drive.power = t, power
 
     def _plausible(self, drive: DriveView, t: float, position: float, velocity: float) -> bool:
         """Whether an encoder estimate can be physical: a corrupted frame can decode finely."""

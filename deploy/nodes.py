@@ -101,6 +101,8 @@ def run_controller(
             "clipped_commands": counters.clipped_commands,
             "send_retries": counters.send_retries,
             "bad_frames": dict(counters.bad_frames),
+            "foreign_frames": dict(counters.foreign_frames),
+            "energy_measured": node.measured_energy,
             "bus_bits": bus_log.bits,
             "wall_time": wall,
             "simulated": node.tau,

@@ -162,6 +162,7 @@ def _merge(
             "jitter_ms": node_summary.get("jitter_ms"),
             "clipped_commands": node_summary["clipped_commands"],
             "bad_frames": node_summary["bad_frames"],
+            "energy_measured": node_summary["energy_measured"],
             "wall_time": wall,
             "realtime_factor": node_summary["simulated"] / wall if wall > 0 else 0.0,
             "stop_reason": node_summary["stop_reason"],

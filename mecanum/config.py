@@ -240,6 +240,11 @@ class ControllerSettings(Section):
     startup_timeout: Real = _field(
         2.0, "How long start-up waits for all four heartbeats [s].", gt=0, le=60
     )
+    encoder_polling: bool = _field(
+        False,
+        "Request Get_Encoder_Estimates by RTR every period (drives whose cyclic encoder rate is "
+        "off or too slow for stale_periods).",
+    )
 
 
 class Supervisor(Section):
