@@ -66,6 +66,8 @@ class Axis:
         self.position = 0.0
         self.torque = 0.0
         """The torque the motor made over the last step [Nm]."""
+        self.mean_velocity = 0.0
+        """The mean speed over the last step [rev/s]: the one the torque's power is taken at."""
         self.thermal = Thermal()
         self._thermal_at = 0.0
         self.last_frame = 0.0
@@ -182,8 +184,10 @@ class Axis:
         self.position += 0.5 * (previous + velocity) * dt
         if self._armed:
             # The torque this motion took: J alpha plus friction, at the step's mean speed.
-            omega = (previous + velocity) * math.pi
-            self.torque = self.inertia_rev * (velocity - previous) / dt + self.motor.friction(omega)
+            mean = 0.5 * (previous + velocity)
+            self.mean_velocity = mean
+            friction = self.motor.friction(mean * TWO_PI)
+            self.torque = self.inertia_rev * (velocity - previous) / dt + friction
         else:
             self.torque = 0.0
 
@@ -199,6 +203,7 @@ class Axis:
         velocity = previous + (torque - friction) / self.inertia_rev * dt
         self.velocity = velocity
         self.position += 0.5 * (previous + velocity) * dt
+        self.mean_velocity = 0.5 * (previous + velocity)
         self.torque = torque
 
     # -- measurements --------------------------------------------------------------------
@@ -208,7 +213,7 @@ class Axis:
         return math.floor(self.position * cpr) / cpr, self.velocity
 
     def readings(self) -> Readings:
-        return readings(self.motor, self.torque, self.velocity)
+        return readings(self.motor, self.torque, self.mean_velocity)
 
     def torque_target(self) -> float:
         """What the controller asks of the motor [Nm] (the torque setpoint in torque control)."""
