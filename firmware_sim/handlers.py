@@ -52,6 +52,12 @@ def _set_controller_mode(axis: Axis, signals: Signals, t: float) -> str | None:
         return "invalid_value"
     control = axis.control
     control.control_mode, control.input_mode = ControlMode(control_mode), InputMode(input_mode)
+    # As the firmware on a mode change: position control holds where the wheel is, and the
+    # setpoints start from the present motion (no jump to an old setpoint).
+    if control.control_mode is ControlMode.POSITION_CONTROL:
+        control.input_pos = control.pos_setpoint = axis.position
+        control.move = None
+    control.vel_setpoint = axis.velocity if axis.states.armed else 0.0
     axis.update_mode()
     return None
 

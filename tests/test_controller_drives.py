@@ -1,0 +1,126 @@
+"""The controller against what real 0.6 drives send: every axis state, other tools' traffic,
+slow encoder rates, and the electrical energy the drives report."""
+
+import can
+import cantools
+import pytest
+
+from controller.node import NodeState
+from deploy.buses import open_bus
+from deploy.launcher import InProcessRun
+from deploy.outputs import RunDirectory
+from mecanum import config
+from mecanum.errors import StartupError
+from tests.conftest import scenario_data
+
+REFERENCE = cantools.database.load_file(
+    "/work/shared/reference-data/odrive-cansimple-0.6.10.dbc", strict=True
+)
+
+VERSION = {
+    "Protocol_Version": 2, "Hw_Version_Major": 4, "Hw_Version_Minor": 4,
+    "Hw_Version_Variant": 58, "Fw_Version_Major": 0, "Fw_Version_Minor": 6,
+    "Fw_Version_Revision": 10, "Fw_Version_Unreleased": 0,
+}  # fmt: skip
+ANTICOGGING = {
+    "Axis_Error": 0, "Axis_State": 14, "Procedure_Result": 1, "Trajectory_Done_Flag": 1,
+}  # fmt: skip
+
+
+def scenario(duration=3.0, **sections):
+    data = scenario_data(duration=duration, settle_time=1.0, sigma={"initial": 1, "switches": []})
+    data.update(sections)
+    return config.validate(data)
+
+
+def run_until(run, condition, limit=2_000):
+    for _ in range(limit):
+        if condition():
+            return
+        run.step()
+    raise AssertionError("condition not reached")
+
+
+def frame(node, name, **signals):
+    spec = REFERENCE.get_message_by_name(f"Axis{node}_{name}")
+    return can.Message(
+        arbitration_id=spec.frame_id, data=spec.encode(signals, strict=True), is_extended_id=False
+    )
+
+
+def test_start_up_refuses_drives_whose_encoder_period_is_too_slow_for_stale_periods():
+    run = InProcessRun(scenario(drive={"encoder_period": 0.1}), None, noise=False, operator=False)
+    try:
+        message = (
+            r"node 0 \(fl\) sends Get_Encoder_Estimates every 100 ms; controller.stale_periods "
+            r"= 8 allows 80 ms: set encoder_msg_rate_ms = 40 on the drive, or "
+            r"controller.encoder_polling: true"
+        )
+        with pytest.raises(StartupError, match=message):
+            run_until(run, lambda: False)
+        assert run.controller.state is NodeState.STARTING  # no drive was armed
+    finally:
+        run.close()
+
+
+def test_start_up_names_drives_that_send_no_encoder_estimates():
+    run = InProcessRun(scenario(drive={"encoder_period": 0.0}), None, noise=False, operator=False)
+    try:
+        with pytest.raises(StartupError, match=r"no cyclic Get_Encoder_Estimates from node ID"):
+            run_until(run, lambda: False)
+    finally:
+        run.close()
+
+
+def test_with_rtr_polling_the_run_completes_against_slow_drives(tmp_path):
+    data = scenario(
+        duration=2.0, drive={"encoder_period": 0.1, "powers_period": 0.02},
+        controller={"rate_hz": 100, "encoder_polling": True},
+    )  # fmt: skip
+    out = RunDirectory(tmp_path)
+    out.begin()
+    summary = InProcessRun(data, out, noise=False, operator=False).run()
+    assert summary["stop_reason"] is None and summary["duration"] >= 1.99
+    requests = [
+        m
+        for m in can.LogReader(tmp_path / "can.log")
+        if m.is_remote_frame and m.arbitration_id == 0x009
+    ]
+    assert len(requests) >= 200  # one a period to node 0
+    assert summary["energy_measured"] > 0 and summary["bad_frames"] == {}
+
+
+def test_every_axis_state_is_understood_and_other_tools_traffic_is_foreign():
+    run = InProcessRun(scenario(), None, noise=False, operator=False)
+    tool = open_bus("virtual", run.channel)
+    try:
+        run_until(run, lambda: run.controller.state is NodeState.RUNNING)
+        for message in (
+            frame(1, "Get_Iq", Iq_Setpoint=1.0, Iq_Measured=0.9),
+            frame(1, "Get_Temperature", FET_Temperature=30.0, Motor_Temperature=35.0),
+            frame(2, "Get_Version", **VERSION),
+            frame(2, "Get_Torques", Torque_Target=0.1, Torque_Estimate=0.1),
+            can.Message(arbitration_id=0x075, is_remote_frame=True, dlc=8, is_extended_id=False),
+        ):
+            tool.send(message)
+        run.step()
+        run.step()
+        counters = run.controller.counters
+        assert counters.bad_frames == {}
+        assert counters.foreign_frames == {
+            "get_iq": 1,
+            "get_temperature": 2,
+            "get_version": 1,
+            "get_torques": 1,
+            "get_temperature_request": 1,
+        }  # node 3 answered the other tool's Get_Temperature request: counted too
+        # A drive calibrating anticogging (state 14) is a drive that left closed loop, not noise.
+        for _ in range(3):
+            tool.send(frame(3, "Heartbeat", **ANTICOGGING))
+            run.step()
+        assert counters.bad_frames == {}
+        assert run.controller.state is NodeState.STOPPED
+        assert "ANTICOGGING_CALIBRATION" in run.controller.stop_reason
+    finally:
+        tool.shutdown()
+        run.close()
