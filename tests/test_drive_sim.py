@@ -298,3 +298,46 @@ def test_currents_and_powers_balance_the_wheels_motion():
         assert friction > 0 and copper > 0
     finally:
         host.close()
+
+
+def test_drive_messages_the_simulator_counts_and_ignores(host):
+    host.send(0, "RxSdo", Opcode=0, Endpoint_ID=123, Reserved=0, Value=0)
+    host.send(0, "TxSdo", Reserved0=0, Endpoint_ID=123, Reserved1=0, Value=0)
+    host.send(0, "Enter_DFU_Mode", data=b"")
+    host.run(0.01)
+    assert host.drives.refused == {"sdo": 1, "dfu": 1}
+    assert host.drives.bad_frames == {"unexpected_direction": 1}
+    assert not [f for f in host.frames if f[2] == "TxSdo"]
+
+
+def test_gains_and_trajectory_inertia_change_what_the_axis_does(host):
+    # Velocity gain: the loop's lag becomes J' / Vel_Gain, J' = 2 pi J [Nm/(rev/s^2)].
+    inertia = 2 * math.pi * host.scenario.drive.inertia
+    gain = inertia / 0.005
+    host.send(0, "Set_Vel_Gains", Vel_Gain=gain, Vel_Integrator_Gain=0.0)
+    host.arm(0, control_mode=2, input_mode=1)
+    host.send(0, "Set_Input_Vel", Input_Vel=1.0, Input_Torque_FF=0.0)
+    start = host.t
+    host.run(0.02)  # the cyclic estimates, sent after each step of motion
+    t, velocity = next(
+        (t, signals["Vel_Estimate"])
+        for t, node, name, signals in host.frames
+        if t > start and node == 0 and name == "Get_Encoder_Estimates"
+    )
+    assert velocity == pytest.approx(1 - math.exp(-(t - start) / 0.005), rel=1e-3)
+    # No position gain: position control does not move toward a new position.
+    host.send(0, "Set_Pos_Gain", Pos_Gain=0.0)
+    host.send(0, "Set_Controller_Mode", Control_Mode=3, Input_Mode=1)
+    held = host.drives.axes[0].position
+    host.send(0, "Set_Input_Pos", Input_Pos=held + 1.0, Vel_FF=0.0, Torque_FF=0.0)
+    host.run(0.5)
+    assert host.last("Get_Encoder_Estimates")["Pos_Estimate"] == pytest.approx(held, abs=0.01)
+    # The trajectory's inertia is the torque feed-forward of TRAP_TRAJ (torque control).
+    host.send(0, "Set_Traj_Inertia", Traj_Inertia=0.01)
+    host.send(0, "Set_Traj_Accel_Limits", Traj_Accel_Limit=4.0, Traj_Decel_Limit=4.0)
+    host.send(0, "Set_Controller_Mode", Control_Mode=1, Input_Mode=5)
+    host.send(0, "Set_Input_Pos", Input_Pos=held + 5.0, Vel_FF=0.0, Torque_FF=0.0)
+    host.run(0.1)
+    host.request(0, "Get_Torques")
+    host.run(0.004)
+    assert host.last("Get_Torques")["Torque_Target"] == pytest.approx(0.04, rel=1e-6)
