@@ -54,10 +54,11 @@ def _set_controller_mode(axis: Axis, signals: Signals, t: float) -> str | None:
     control.control_mode, control.input_mode = ControlMode(control_mode), InputMode(input_mode)
     # As the firmware on a mode change: position control holds where the wheel is, and the
     # setpoints start from the present motion (no jump to an old setpoint).
-    if control.control_mode is ControlMode.POSITION_CONTROL:
+    holding = control.control_mode is ControlMode.POSITION_CONTROL
+    if holding:
         control.input_pos = control.pos_setpoint = axis.position
         control.move = None
-    control.vel_setpoint = axis.velocity if axis.states.armed else 0.0
+    control.vel_setpoint = axis.velocity if axis.states.armed and not holding else 0.0
     axis.update_mode()
     return None
 

@@ -156,7 +156,7 @@ def test_odrive_bring_up_against_the_firmware_sim_process(drives):
     host.wait(0, "Heartbeat", beat(1, result=0))  # done: IDLE, SUCCESS
 
     host.send(0, "Set_Absolute_Position", Position=5.0)
-    assert host.ask(0, "Get_Encoder_Estimates")["Pos_Estimate"] == pytest.approx(5.0, abs=1e-3)
+    host.wait(0, "Get_Encoder_Estimates", lambda s: abs(s["Pos_Estimate"] - 5.0) < 1e-3)
     host.send(0, "Set_Controller_Mode", Control_Mode=2, Input_Mode=2)  # VELOCITY, VEL_RAMP
     host.send(0, "Set_Limits", Velocity_Limit=10.0, Current_Limit=10.0)
     host.send(0, "Set_Axis_State", data=(8).to_bytes(4, "little"))  # as ODrive's ROS 2 driver
