@@ -20,9 +20,12 @@ from tests.conftest import ROOT, scenario_data
 REFERENCE = cantools.database.load_file(
     "/work/shared/reference-data/odrive-cansimple-0.6.10.dbc", strict=True
 )
-WAIT = 20.0
+WAIT = 60.0
 """Longest wait for an answer [s]: a bound against a hung process, not a speed figure."""
-WATCHDOG = 1.0  # [s]
+START = 180.0
+"""Longest wait for the process's first heartbeat [s] (its imports, on a loaded machine)."""
+WATCHDOG = 2.0
+"""[s] long enough that a loaded machine's stalls do not trip it; the test trips it on purpose."""
 KT, VISCOUS, COULOMB = 0.083, 1e-4, 0.01
 
 
@@ -71,9 +74,9 @@ class Host:
             can.Message(arbitration_id=can_id, is_remote_frame=True, dlc=dlc, is_extended_id=False)
         )
 
-    def wait(self, node, name, condition=lambda s: True):
+    def wait(self, node, name, condition=lambda s: True, limit=WAIT):
         """The first frame from now on that satisfies ``condition``."""
-        deadline = time.monotonic() + WAIT
+        deadline = time.monotonic() + limit
         with self.changed:
             seen = len(self.frames)
             while True:
@@ -143,7 +146,7 @@ def drives(tmp_path):
 def test_odrive_bring_up_against_the_firmware_sim_process(drives):
     host = drives
     for node in range(4):
-        assert host.wait(node, "Heartbeat")["Trajectory_Done_Flag"] == 1
+        assert host.wait(node, "Heartbeat", limit=START)["Trajectory_Done_Flag"] == 1
     version = host.ask(0, "Get_Version")
     assert (version["Fw_Version_Major"], version["Fw_Version_Minor"]) == (0, 6)
 
