@@ -155,6 +155,8 @@ def run_controller(
                 "rows": recorded.get("lost_rows", 0),
                 "frames": recorded.get("lost_frames", 0),
             },
+            "foreign_frames": dict(counters.foreign_frames),
+            "energy_measured": node.measured_energy,
             "wall_time": wall,
             "simulated": node.tau,
             "stop_reason": node.stop_reason,

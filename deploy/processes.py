@@ -253,6 +253,8 @@ def _merge(
             "clipped_commands": node_summary["clipped_commands"],
             "send_retries": node_summary["send_retries"],
             "bad_frames": dict(bad_frames),
+            "energy_measured": node_summary["energy_measured"],
+            "foreign_frames": node_summary["foreign_frames"],
             "wall_time": wall,
             "realtime_factor": realtime_factor(node_summary["simulated"], wall),
             "stop_reason": node_summary["stop_reason"],

@@ -14,6 +14,8 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config"
+REFERENCE_DBC = ROOT.parent / "shared" / "reference-data" / "odrive-cansimple-0.6.10.dbc"
+"""ODrive's published 0.6.10 DBC, beside the repository (shared/): the reference for the drives."""
 
 BASE: dict[str, Any] = {
     "duration": 40.0,
