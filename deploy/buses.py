@@ -11,9 +11,17 @@ import can
 from mecanum.errors import ConfigError
 
 
-def open_bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
-    """Open a python-can bus, turning its errors into a one-line ConfigError."""
+def open_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: Any) -> can.BusABC:
+    """Open a python-can bus, turning its errors into a one-line ConfigError.
+
+    ``bitrate`` [bit/s] is set by interfaces that set it themselves (slcan); a SocketCAN
+    device's bitrate is set by ``ip link`` (deploy/can-up.sh).
+    """
     try:
+        if interface == "slcan":
+            from deploy.slcan_host import open_slcan
+
+            return open_slcan(channel, bitrate)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise ConfigError(

@@ -96,6 +96,11 @@ def _run(args: argparse.Namespace) -> int:
         from deploy.processes import run_processes
 
         summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
+    elif args.slcan:
+        from deploy.slcan_run import run_slcan
+
+        port = 0 if args.operator_port is None else args.operator_port
+        summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port)
     else:
         run = InProcessRun(
             scenario,
@@ -113,7 +118,7 @@ def _run(args: argparse.Namespace) -> int:
         with progress_bar(scenario.duration, label) as update:
             summary = run.run(realtime=args.realtime, progress=update)
     _print_run(summary, out.path)
-    if not args.processes:
+    if not (args.processes or args.slcan):
         _hold_viewer(run.telemetry)
     return 0 if summary.get("stop_reason") is None else 1
 
@@ -164,6 +169,22 @@ def _firmware(args: argparse.Namespace) -> int:
     if args.out:
         out = RunDirectory(args.out)
         out.path.mkdir(parents=True, exist_ok=True)
+    if args.slcan_server:
+        from deploy.slcan_bridge import serve_firmware
+        from deploy.slcan_server import parse_address
+
+        host, port = parse_address(args.slcan_server)
+        serve_firmware(
+            scenario,
+            host,
+            port,
+            out,
+            args.start_at,
+            not args.no_noise,
+            args.duration,
+            announce=lambda text: print(text, flush=True),
+        )
+        return 0
     interface = args.interface or scenario.bus.interface
     channel = args.channel or scenario.bus.channel
     run_firmware(scenario, interface, channel, out, args.start_at, not args.no_noise, args.duration)
@@ -293,6 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument(
         "--processes", action="store_true", help="controller and firmware as separate processes"
     )
+    mode.add_argument(
+        "--slcan",
+        action="store_true",
+        help="real time, the drives behind a simulated SLCAN adapter in their own process",
+    )
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
@@ -321,6 +347,11 @@ def build_parser() -> argparse.ArgumentParser:
     firmware.add_argument("--out", help="directory for plant.csv (the true pose)")
     firmware.add_argument("--no-noise", action="store_true")
     firmware.add_argument("--duration", type=float, help="stop after this many seconds")
+    firmware.add_argument(
+        "--slcan-server",
+        metavar="[HOST:]PORT",
+        help="serve the drives behind a simulated SLCAN adapter on TCP (loopback; 0: a free port)",
+    )
     firmware.set_defaults(handler=_firmware)
 
     operator = commands.add_parser("operator", help="send a command to a running controller")

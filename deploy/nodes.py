@@ -55,7 +55,7 @@ def run_controller(
     bus_log = BusLog(out.file(CAN_LOG))
     clock = {"t": 0.0}
     bus = TappedBus(
-        open_bus(interface, channel),
+        open_bus(interface, channel, bitrate=scenario.bus.bitrate),
         on_send=lambda m: bus_log.record(m, clock["t"], rx=False),
         on_recv=lambda m: bus_log.record(m, clock["t"], rx=True),
     )

@@ -303,15 +303,32 @@ class Drive(Section):
 class Bus(Section):
     """Where the CAN frames go."""
 
-    interface: Literal["virtual", "socketcan", "remote", "udp_multicast"] = _field(
-        "virtual", "python-can interface."
+    interface: Literal["virtual", "socketcan", "remote", "udp_multicast", "slcan"] = _field(
+        "virtual", "python-can interface (slcan: a serial-line adapter)."
     )
     channel: str = _field(
-        "mecanum-hil", "python-can channel (e.g. can0 for socketcan).", min_length=1
+        "mecanum-hil",
+        "python-can channel (can0 for socketcan; /dev/ttyACM0, DEVICE@BAUD or "
+        "socket://HOST:PORT for slcan).",
+        min_length=1,
     )
     bitrate: StrictInt = _field(
-        1_000_000, "Bus bitrate [bit/s], for bus-load figures and can-up.", ge=10_000, le=1_000_000
+        1_000_000,
+        "Bus bitrate [bit/s]: bus-load figures, can-up, and the S code sent to an slcan adapter.",
+        ge=10_000,
+        le=1_000_000,
     )
+
+    @model_validator(mode="after")
+    def _slcan_bitrate(self) -> Bus:
+        if self.interface == "slcan" and self.bitrate not in SLCAN_BITRATES:
+            rates = ", ".join(map(str, SLCAN_BITRATES))
+            raise ValueError(f"bitrate {self.bitrate}: an slcan adapter takes one of {rates}")
+        return self
+
+
+SLCAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 750_000, 1_000_000)
+"""The bitrates of the SLCAN codes S0..S8 [bit/s]."""
 
 
 class Operator(Section):
