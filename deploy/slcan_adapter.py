@@ -85,7 +85,7 @@ class SlcanAdapter:
         """The line of a frame received from the bus at ``now`` [s], or None while closed."""
         if not self.is_open:
             return None
-        stamp = round(now * 1000.0) if self.timestamps else None
+        stamp = int(now * 1000.0) if self.timestamps else None
         return format_frame(message, stamp)
 
     def _refuse(self, kind: str) -> bytes:

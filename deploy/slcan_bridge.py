@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 ADAPTER_SUMMARY = "adapter.json"
 POLL = 0.001
 """Longest wait of the bus side [s]: within the drives' own tick."""
+# The adapter's clock is time.time(): python-can's virtual bus stamps each frame with it.
 
 
 class AdapterBridge:
@@ -41,7 +42,7 @@ class AdapterBridge:
         bitrate: int,
         bus: can.BusABC,
         write: Callable[[bytes], None],
-        clock: Callable[[], float] = time.monotonic,
+        clock: Callable[[], float] = time.time,
     ) -> None:
         self.bus = bus
         self.write = write
@@ -86,23 +87,30 @@ class AdapterBridge:
                 next_due = wire.next_due()
             wait = POLL if next_due is None else min(POLL, max(0.0, next_due - self.clock()))
             message = bus.recv(timeout=wait)
-            lines = []
+            lines: list[bytes] = []
             with lock:
                 while message is not None:
-                    if not wire.offer(message, self.clock(), to_host=True):
+                    # Events in the order they happened: a drive's frame enters the bus at the
+                    # time it was sent (the virtual bus stamps it), even if this thread was late.
+                    at = message.timestamp
+                    self._deliver(wire.due(at), lines)
+                    if not wire.offer(message, at, to_host=True):
                         self.adapter.flag(Status.DATA_OVERRUN | Status.RX_FIFO_FULL)
                     message = bus.recv(timeout=0.0)
-                for frame, to_host, at in wire.due(self.clock()):
-                    if not to_host:
-                        bus.send(frame)
-                        self.to_drives += 1
-                        continue
-                    line = self.adapter.to_host(frame, at)
-                    if line is not None and self.responsive:
-                        lines.append(line)
-                        self.to_host += 1
+                self._deliver(wire.due(self.clock()), lines)
             if lines:
                 self.write(b"".join(lines))
+
+    def _deliver(self, arrived: list[tuple[can.Message, bool, float]], lines: list[bytes]) -> None:
+        for frame, to_host, at in arrived:
+            if not to_host:
+                self.bus.send(frame)
+                self.to_drives += 1
+                continue
+            line = self.adapter.to_host(frame, at)
+            if line is not None and self.responsive:
+                lines.append(line)
+                self.to_host += 1
 
     def figures(self) -> dict[str, Any]:
         wire = self.wire

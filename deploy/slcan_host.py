@@ -20,7 +20,7 @@ log = logging.getLogger(__name__)
 
 READ_TIMEOUT = 0.02
 """How long the reader waits for a line before it looks at its stop flag [s]."""
-WRITE_TIMEOUT = 0.02
+WRITE_TIMEOUT = 0.1
 """How long a frame may take to leave for the adapter [s]: a blocked line fails the send."""
 SLEEP_AFTER_OPEN = 2.0
 """python-can's wait after opening a serial device (adapters that reset on open) [s]."""

@@ -1,0 +1,247 @@
+"""python-can's own slcan driver against the simulated adapter over TCP on loopback."""
+
+import json
+import socket
+import threading
+import time
+
+import can
+import pytest
+import yaml
+
+from deploy.buses import open_bus
+from deploy.cli import main
+from deploy.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller, run_firmware
+from deploy.outputs import RunDirectory, read_trace
+from deploy.slcan_bridge import SlcanAdapterServer
+from mecanum import config
+from mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
+from tests.conftest import scenario_data
+
+CODEC = Codec()
+
+
+def short(duration, **overrides):
+    data = scenario_data(
+        duration=duration, settle_time=duration / 2, sigma={"initial": 1}, **overrides
+    )
+    data["operator"] = {"enabled": False}
+    # Real time on a shared 2-core machine: a process can stall for tens of milliseconds, so
+    # the safety bounds are wide enough that only the faults a test injects stop the robot.
+    data["controller"] = {"rate_hz": 100, "stale_periods": 50, "heartbeat_timeout": 1.5}
+    data["drive"] = {"watchdog_timeout": 1.0}
+    return data
+
+
+@pytest.fixture
+def adapter():
+    server = SlcanAdapterServer("127.0.0.1", 0, 1_000_000)
+    yield server
+    server.close()
+
+
+@pytest.fixture
+def drives(adapter):
+    """The four simulated drives behind the adapter, in real time, for at most 10 s."""
+    scenario = config.validate(short(10.0))
+    thread = threading.Thread(
+        target=run_firmware,
+        args=(scenario, "virtual", adapter.channel, None, None, False, 10.0),
+        daemon=True,
+    )
+    thread.start()
+    return adapter
+
+
+def exchange(sock, line):
+    sock.sendall(line)
+    reply = b""
+    while not reply.endswith((b"\r", b"\x07")):
+        reply += sock.recv(1)
+    return reply
+
+
+def released(adapter):
+    """Wait until the server has seen its host leave (a serial port has one owner)."""
+    deadline = time.monotonic() + 5.0
+    while adapter.server.connected and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not adapter.server.connected
+
+
+def test_the_adapter_answers_malformed_lines_with_errors_and_keeps_serving(adapter):
+    with socket.create_connection(("127.0.0.1", adapter.server.port), timeout=2.0) as sock:
+        assert exchange(sock, b"t0010\r") == b"\x07"  # refused while closed
+        assert exchange(sock, b"O\r") == b"\r"
+        assert exchange(sock, b"\xff\x00\x13garbage\r") == b"\x07"
+        assert exchange(sock, b"t00D80000\r") == b"\x07"  # truncated: DLC 8, two bytes
+        assert exchange(sock, b"t" + b"A" * 200 + b"\r") == b"\x07"  # over-long, answered once
+        assert exchange(sock, b"F\r") == b"F00\r"
+        assert exchange(sock, b"t0010\r") == b"z\r"
+        # A second host is refused while the first owns the line.
+        with socket.create_connection(("127.0.0.1", adapter.server.port), timeout=2.0) as other:
+            assert other.recv(16) == b""
+    released(adapter)
+    figures = adapter.figures()
+    assert figures["refused"] == {"closed": 1, "garbage": 1, "wrong_length": 1, "overlong": 1}
+    assert figures["refused_connections"] == 1
+    # The host went away mid-line; the next one finds the adapter closed and working.
+    with socket.create_connection(("127.0.0.1", adapter.server.port), timeout=2.0) as sock:
+        sock.sendall(b"t00D8000")
+    released(adapter)
+    with socket.create_connection(("127.0.0.1", adapter.server.port), timeout=2.0) as sock:
+        assert exchange(sock, b"V\r") == b"V1013\r"
+        assert exchange(sock, b"t0010\r") == b"\x07"
+        assert exchange(sock, b"O\r") == b"\r"
+
+
+def test_python_can_reads_version_and_serial_number(adapter):
+    bus = can.Bus(interface="slcan", channel=adapter.url, bitrate=500_000, sleep_after_open=0)
+    try:
+        assert bus.get_version(2.0) == (10, 13)
+        assert bus.get_serial_number(2.0) == "MH01"
+    finally:
+        bus.shutdown()
+    assert adapter.bridge.adapter.bitrate == 500_000  # python-can's S6
+
+
+def wait_for(bus, condition, limit=3.0):
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        message = bus.recv(timeout=0.1)
+        if message is not None:
+            frame = CODEC.decode(message)
+            if condition(frame):
+                return frame
+    raise AssertionError("no such frame")
+
+
+def test_heartbeats_a_set_input_vel_round_trip_and_rtr_through_python_can(drives):
+    bus = open_bus("slcan", drives.url, bitrate=1_000_000)
+    try:
+        seen = set()
+        wait_for(
+            bus,
+            lambda f: (
+                f.command is Command.HEARTBEAT and seen.add(f.node) is None and len(seen) == 4
+            ),
+        )
+        node = 2
+        for command, signals in (
+            (Command.SET_CONTROLLER_MODE, {"Control_Mode": int(ControlMode.VELOCITY_CONTROL),
+                                           "Input_Mode": int(InputMode.PASSTHROUGH)}),
+            (Command.SET_AXIS_STATE, {"Axis_Requested_State": int(AxisState.CLOSED_LOOP_CONTROL)}),
+        ):  # fmt: skip
+            bus.send(CODEC.encode(command, node, signals))
+        speed = 3.0  # [rev/s]
+        frame = None
+        for _ in range(100):  # within the drive's watchdog, until the axis follows
+            signals = {"Input_Vel": speed, "Input_Torque_FF": 0.0}
+            bus.send(CODEC.encode(Command.SET_INPUT_VEL, node, signals))
+            frame = wait_for(
+                bus, lambda f: f.command is Command.GET_ENCODER_ESTIMATES and f.node == node
+            )
+            if abs(frame.signals["Vel_Estimate"] - speed) < 0.01:
+                break
+        assert frame is not None and frame.signals["Vel_Estimate"] == pytest.approx(speed, abs=0.01)
+        listener = open_bus("virtual", drives.channel)  # the drives' side of the adapter
+        try:
+            bus.send(can.Message(arbitration_id=(1 << 5) | Command.GET_ENCODER_ESTIMATES,
+                                 is_extended_id=False, is_remote_frame=True, dlc=8))  # fmt: skip
+            while (message := listener.recv(timeout=2.0)) is not None:
+                if message.is_remote_frame:
+                    break
+            assert message is not None and message.arbitration_id == 0x029 and message.dlc == 8
+            reply = wait_for(
+                bus, lambda f: f.command is Command.GET_ENCODER_ESTIMATES and f.node == 1
+            )
+            assert reply.signals["Vel_Estimate"] == 0.0  # drive 1 was never armed
+        finally:
+            listener.shutdown()
+    finally:
+        bus.shutdown()
+    assert drives.figures()["lost"] == {"to_host": 0, "to_drives": 0}
+
+
+def controller_run(adapter, tmp_path, fault):
+    """A short real-time controller run through python-can's slcan; ``fault`` after 1.5 s."""
+    scenario = config.validate(short(4.0))
+    thread = threading.Thread(
+        target=run_firmware,
+        args=(scenario, "virtual", adapter.channel, None, None, False, 6.0),
+        daemon=True,
+    )
+    thread.start()
+    timer = threading.Timer(1.5, fault)
+    timer.start()
+    out = RunDirectory(tmp_path)
+    out.begin()
+    try:
+        summary = run_controller(scenario, "slcan", adapter.url, out)
+    finally:
+        timer.cancel()
+    _, rows = read_trace(tmp_path / CONTROLLER_TRACE)
+    assert json.loads((tmp_path / CONTROLLER_SUMMARY).read_text()) == summary
+    log = list(can.LogReader(tmp_path / "can.log"))
+    return summary, rows, log
+
+
+def test_a_dropped_connection_stops_the_robot_on_failed_sends(adapter, tmp_path):
+    summary, rows, log = controller_run(adapter, tmp_path, adapter.server.drop_client)
+    assert summary["stop_reason"].startswith("bus send failed 3 times")
+    assert len(rows) > 0 and rows[-1][0] < 3.0  # stopped before the end, rows kept
+    assert any(m.arbitration_id & 0x1F == Command.GET_ENCODER_ESTIMATES for m in log)
+
+
+def test_a_hung_adapter_stops_the_robot_on_stale_encoder_data(adapter, tmp_path):
+    summary, rows, log = controller_run(adapter, tmp_path, adapter.bridge.hang)
+    assert summary["stop_reason"].startswith("stale encoder data from node")
+    assert len(rows) > 0 and rows[-1][0] < 3.0
+    stop = [m for m in log if not m.is_rx][-8:]  # the stop: zero velocity, then IDLE, to each
+    assert [m.arbitration_id & 0x1F for m in stop] == [Command.SET_INPUT_VEL,
+                                                       Command.SET_AXIS_STATE] * 4  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def slcan_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("slcan-run")
+    path = root / "short.yaml"
+    path.write_text(yaml.safe_dump(short(3.0)))
+    code = main(["run", str(path), "--out", str(root / "run"), "--slcan", "--no-noise"])
+    return code, root / "run", config.validate(short(3.0))
+
+
+def test_run_slcan_tracks_to_its_normal_end_through_the_adapter(slcan_run):
+    code, out, scenario = slcan_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert code == 0 and summary["mode"] == "slcan" and summary["stop_reason"] is None
+    assert summary["pids"]["controller"] != summary["pids"]["firmware"]
+    assert summary["bad_frames"] == {} and summary["adapter"]["lost"]["to_drives"] == 0
+    assert summary["adapter"]["frames_to_drives"] == summary["frames_tx"]
+    # The same scenario in lockstep on the virtual bus: the same path, to a few centimetres.
+    lockstep = tmp_lockstep(scenario)
+    assert summary["duration"] == pytest.approx(scenario.duration, abs=0.02)
+    assert abs(summary["rms_position_error"] - lockstep["rms_position_error"]) < 0.1
+    frames = list(can.LogReader(out / "can.log"))
+    assert all(CODEC.decode(m) for m in frames)
+
+
+def tmp_lockstep(scenario):
+    from deploy.launcher import InProcessRun
+
+    return InProcessRun(scenario, None, noise=False, operator=False).run()
+
+
+@pytest.mark.skip(reason="needs the end-of-run stop (zero velocity, then IDLE, at a normal end)")
+def test_run_slcan_ends_with_zero_velocity_then_idle_on_the_wire(slcan_run):
+    _, out, scenario = slcan_run
+    last: dict[int, list[Command]] = {}
+    for message in can.LogReader(out / "can.log"):
+        if not message.is_rx:
+            frame = CODEC.decode(message)
+            last.setdefault(frame.node, []).append((frame.command, frame.signals))
+    for node in scenario.robot.node_ids.values():
+        (velocity, signals), (state, idle) = last[node][-2:]
+        assert velocity is Command.SET_INPUT_VEL and signals["Input_Vel"] == 0.0
+        assert state is Command.SET_AXIS_STATE
+        assert idle["Axis_Requested_State"] == AxisState.IDLE
