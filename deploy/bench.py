@@ -248,6 +248,11 @@ def run_bench(
     results["node_period_us"]["fraction_of_bus_time"] = (
         results["node_period_us"]["median"] / bus_time_us
     )
+    say("slcan")
+    from deploy.slcan_bench import bench_slcan
+
+    results["slcan"] = bench_slcan(scenario, quick)
+    results["slcan"]["node_period_us"]["virtual_median"] = results["node_period_us"]["median"]
     results["machine_after"] = machine_load()
     return results
 
@@ -283,6 +288,15 @@ def format_table(results: dict[str, Any]) -> str:
             f"{rate} Hz {100 * f:5.1f} %" for rate, f in bus[key].items() if rate != "max_rate_hz"
         )
         lines.append(f"  {key:>5}: {fractions}  ceiling {bus[key]['max_rate_hz']:.0f} Hz")
+    if "slcan" in results:
+        through, period = results["slcan"]["throughput"], results["slcan"]["node_period_us"]
+        lines += [
+            "slcan (simulated adapter over TCP, paced at 1 Mbit/s)",
+            f"  frames/s to drives {through['to_drives_per_s']:7.0f}, to host "
+            f"{through['to_host_per_s']:7.0f}, bus limit {through['bus_limit_per_s']:.0f}",
+            f"  node period {period['median']:7.1f} us median, {period['p99']:7.1f} p99 "
+            f"(virtual bus {period['virtual_median']:.1f})",
+        ]
     m0, m1 = results["machine_before"], results["machine_after"]
     load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
     lines.append(f"machine: {m0['cpus']} CPUs, {load}")

@@ -238,7 +238,7 @@ def _bench(args: argparse.Namespace) -> int:
     from deploy.progress import progress_bar
 
     scenario = config.load(args.config)
-    with progress_bar(4, "bench", unit="stages") as update:
+    with progress_bar(5, "bench", unit="stages") as update:
         done = {"stages": 0}
 
         def stage(text: str) -> None:
