@@ -173,6 +173,8 @@ def _firmware(args: argparse.Namespace) -> int:
         from deploy.slcan_bridge import serve_firmware
         from deploy.slcan_server import parse_address
 
+        if args.interface or args.channel:
+            raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
         host, port = parse_address(args.slcan_server)
         serve_firmware(
             scenario,

@@ -18,6 +18,7 @@ from pydantic import (
     Field,
     Strict,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -319,12 +320,13 @@ class Bus(Section):
         le=1_000_000,
     )
 
-    @model_validator(mode="after")
-    def _slcan_bitrate(self) -> Bus:
-        if self.interface == "slcan" and self.bitrate not in SLCAN_BITRATES:
+    @field_validator("bitrate")
+    @classmethod
+    def _slcan_bitrate(cls, value: int, info: ValidationInfo) -> int:
+        if info.data.get("interface") == "slcan" and value not in SLCAN_BITRATES:
             rates = ", ".join(map(str, SLCAN_BITRATES))
-            raise ValueError(f"bitrate {self.bitrate}: an slcan adapter takes one of {rates}")
-        return self
+            raise ValueError(f"an slcan adapter takes one of {rates}")
+        return value
 
 
 SLCAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 750_000, 1_000_000)

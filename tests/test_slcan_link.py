@@ -245,3 +245,27 @@ def test_run_slcan_ends_with_zero_velocity_then_idle_on_the_wire(slcan_run):
         assert velocity is Command.SET_INPUT_VEL and signals["Input_Vel"] == 0.0
         assert state is Command.SET_AXIS_STATE
         assert idle["Axis_Requested_State"] == AxisState.IDLE
+
+
+@pytest.mark.parametrize(
+    ("argument", "message"),
+    [
+        ("10.1.2.3:5000", "serves loopback only"),
+        ("127.0.0.1:http", "PORT must be a number"),
+        ("70000", "not in 0..65535"),
+    ],
+)
+def test_a_bad_server_address_is_one_line_and_exit_code_2(tmp_path, capsys, argument, message):
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(short(3.0)))
+    assert main(["firmware-sim", str(path), "--slcan-server", argument]) == 2
+    error = capsys.readouterr().err
+    assert message in error and error.count("\n") == 1
+
+
+def test_a_scenario_names_a_bitrate_no_slcan_code_has():
+    data = short(3.0, bus={"interface": "slcan", "channel": "/dev/ttyACM0", "bitrate": 800_000})
+    with pytest.raises(config.ConfigError, match="bus.bitrate = 800000: an slcan adapter takes"):
+        config.validate(data)
+    slcan = config.validate(short(3.0, bus={"interface": "slcan", "channel": "/dev/ttyACM0"}))
+    assert slcan.bus.bitrate == 1_000_000
