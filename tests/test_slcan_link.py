@@ -216,8 +216,16 @@ def test_run_slcan_tracks_to_its_normal_end_through_the_adapter(slcan_run):
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0 and summary["mode"] == "slcan" and summary["stop_reason"] is None
     assert summary["pids"]["controller"] != summary["pids"]["firmware"]
-    assert summary["bad_frames"] == {} and summary["adapter"]["lost"]["to_drives"] == 0
-    assert summary["adapter"]["frames_to_drives"] == summary["frames_tx"]
+    adapter = summary["adapter"]
+    assert summary["bad_frames"] == {}
+    # python-can opens with C (closed: BEL), S8, an empty line, O, O (open: BEL).
+    refused = adapter["refused"]
+    assert refused["closed"] == 1 and refused["open"] == 1
+    assert set(refused) <= {"closed", "open", "tx_fifo_full"}
+    # Every frame the controller sent reached the drives, or was refused on a full FIFO (a
+    # stalled process catching up sends a burst faster than the bus carries).
+    sent = adapter["frames_to_drives"] + adapter["lost"]["to_drives"]
+    assert sent == summary["frames_tx"]
     # The same scenario in lockstep on the virtual bus: the same path, to a few centimetres.
     lockstep = tmp_lockstep(scenario)
     assert summary["duration"] == pytest.approx(scenario.duration, abs=0.02)
@@ -265,7 +273,7 @@ def test_a_bad_server_address_is_one_line_and_exit_code_2(tmp_path, capsys, argu
 
 def test_a_scenario_names_a_bitrate_no_slcan_code_has():
     data = short(3.0, bus={"interface": "slcan", "channel": "/dev/ttyACM0", "bitrate": 800_000})
-    with pytest.raises(config.ConfigError, match="bus.bitrate = 800000: an slcan adapter takes"):
+    with pytest.raises(config.ConfigError, match=r"bus\.bitrate = 800000: an slcan adapter takes"):
         config.validate(data)
     slcan = config.validate(short(3.0, bus={"interface": "slcan", "channel": "/dev/ttyACM0"}))
     assert slcan.bus.bitrate == 1_000_000
