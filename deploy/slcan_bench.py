@@ -3,6 +3,7 @@ node's period through python-can's slcan driver against the same period on the v
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -19,29 +20,28 @@ from mecanum.protocol import AxisState, Codec, Command, frame_bits
 BITRATE = 1_000_000
 
 
-def _through(count: int, send: Any, recv: Any) -> float:
-    """Frames per second received of ``count`` sent at once, to the last arrival [1/s].
+BATCH = 16
+"""Frames sent before waiting for them: half the adapter's transmit FIFO, so none is refused."""
 
-    Frames beyond what the adapter's FIFO holds are refused (and counted as lost): the rate is
-    what got through, over the time it took.
-    """
+
+def _through(count: int, send: Any, recv: Any) -> float:
+    """Sustained frames per second of ``count`` frames sent in batches and all received [1/s]."""
     codec = Codec()
     message = codec.encode(Command.SET_INPUT_VEL, 0, {"Input_Vel": 1.0, "Input_Torque_FF": 0.0})
-    started = last = time.perf_counter()
+    started = time.perf_counter()
     received = 0
-    for _ in range(count):
-        send(message)
-        while recv(0.0) is not None:
+    for sent in range(0, count, BATCH):
+        for _ in range(min(BATCH, count - sent)):
+            send(message)
+        while received < min(sent + BATCH, count):
+            if recv(1.0) is None:
+                return math.nan  # a frame lost: no sustained rate to report
             received += 1
-            last = time.perf_counter()
-    while received < count and recv(0.2) is not None:
-        received += 1
-        last = time.perf_counter()
-    return received / (last - started)
+    return received / (time.perf_counter() - started)
 
 
 def bench_throughput(frames: int) -> dict[str, Any]:
-    """Eight-byte frames through the adapter each way, paced at 1 Mbit/s."""
+    """Eight-byte frames through the adapter each way, paced at 1 Mbit/s, none refused."""
     server = SlcanAdapterServer("127.0.0.1", 0, BITRATE)
     host = open_bus("slcan", server.url, bitrate=BITRATE)
     peer = open_bus("virtual", server.channel)
