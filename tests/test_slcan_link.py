@@ -4,6 +4,7 @@ import json
 import socket
 import threading
 import time
+from contextlib import contextmanager
 
 import can
 import pytest
@@ -11,9 +12,11 @@ import yaml
 
 from deploy.buses import open_bus
 from deploy.cli import main
-from deploy.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller, run_firmware
+from deploy.launcher import paced_loop
+from deploy.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller
 from deploy.outputs import RunDirectory, read_trace
 from deploy.slcan_bridge import SlcanAdapterServer
+from firmware_sim.node import FirmwareNode
 from mecanum import config
 from mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
 from tests.conftest import scenario_data
@@ -40,17 +43,32 @@ def adapter():
     server.close()
 
 
+@contextmanager
+def drives_behind(adapter, scenario):
+    """The four simulated drives on the adapter's bus in real time, as run_firmware runs them."""
+    bus = open_bus("virtual", adapter.channel)
+    node = FirmwareNode(scenario, bus, noise=False)
+    stop = threading.Event()
+
+    def step(t):
+        node.step(t)
+        return not stop.is_set()
+
+    tick = max(scenario.drive.physics_step, 0.001)
+    thread = threading.Thread(target=paced_loop, args=(tick, time.monotonic(), step), daemon=True)
+    thread.start()
+    try:
+        yield node
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        bus.shutdown()
+
+
 @pytest.fixture
 def drives(adapter):
-    """The four simulated drives behind the adapter, in real time, for at most 10 s."""
-    scenario = config.validate(short(10.0))
-    thread = threading.Thread(
-        target=run_firmware,
-        args=(scenario, "virtual", adapter.channel, None, None, False, 10.0),
-        daemon=True,
-    )
-    thread.start()
-    return adapter
+    with drives_behind(adapter, config.validate(short(10.0))):
+        yield adapter
 
 
 def exchange(sock, line):
@@ -163,23 +181,18 @@ def test_heartbeats_a_set_input_vel_round_trip_and_rtr_through_python_can(drives
     assert drives.figures()["lost"] == {"to_host": 0, "to_drives": 0}
 
 
-def controller_run(adapter, tmp_path, fault):
-    """A short real-time controller run through python-can's slcan; ``fault`` after 1.5 s."""
-    scenario = config.validate(short(4.0))
-    thread = threading.Thread(
-        target=run_firmware,
-        args=(scenario, "virtual", adapter.channel, None, None, False, 6.0),
-        daemon=True,
-    )
-    thread.start()
-    timer = threading.Timer(1.5, fault)
-    timer.start()
+def controller_run(adapter, tmp_path, fault, **overrides):
+    """A short real-time controller run through python-can's slcan; ``fault`` after 1 s."""
+    scenario = config.validate(short(4.0, **overrides))
+    timer = threading.Timer(1.0, fault)
     out = RunDirectory(tmp_path)
     out.begin()
-    try:
-        summary = run_controller(scenario, "slcan", adapter.url, out)
-    finally:
-        timer.cancel()
+    with drives_behind(adapter, scenario):
+        timer.start()
+        try:
+            summary = run_controller(scenario, "slcan", adapter.url, out)
+        finally:
+            timer.cancel()
     _, rows = read_trace(tmp_path / CONTROLLER_TRACE)
     assert json.loads((tmp_path / CONTROLLER_SUMMARY).read_text()) == summary
     log = list(can.LogReader(tmp_path / "can.log"))
@@ -202,13 +215,23 @@ def test_a_hung_adapter_stops_the_robot_on_stale_encoder_data(adapter, tmp_path)
                                                        Command.SET_AXIS_STATE] * 4  # fmt: skip
 
 
+def test_a_bus_too_slow_for_the_loop_shows_as_stale_data_and_refused_frames(adapter, tmp_path):
+    # 50 kbit/s carries 370 eight-byte frames a second; the loop and the drives offer 840.
+    summary, rows, _ = controller_run(adapter, tmp_path, lambda: None, bus={"bitrate": 50_000})
+    assert adapter.bridge.adapter.bitrate == 50_000  # python-can's S2
+    # Late encoder data, or commands refused so long that a drive's watchdog disarmed it.
+    reason = summary["stop_reason"]
+    assert reason.startswith("stale encoder data") or "WATCHDOG_TIMER_EXPIRED" in reason
+    assert len(rows) > 0 and adapter.figures()["refused"]["tx_fifo_full"] > 0
+
+
 @pytest.fixture(scope="module")
 def slcan_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("slcan-run")
     path = root / "short.yaml"
-    path.write_text(yaml.safe_dump(short(3.0)))
+    path.write_text(yaml.safe_dump(short(2.0)))
     code = main(["run", str(path), "--out", str(root / "run"), "--slcan", "--no-noise"])
-    return code, root / "run", config.validate(short(3.0))
+    return code, root / "run", config.validate(short(2.0))
 
 
 def test_run_slcan_tracks_to_its_normal_end_through_the_adapter(slcan_run):
