@@ -137,7 +137,11 @@ class SlcanAdapterServer:
         self.channel = channel or unique_channel("slcan")
         self.server: SerialLineServer | None = None
         self.bridge = AdapterBridge(bitrate, open_bus("virtual", self.channel), self._write)
-        self.server = SerialLineServer(host, port, self.bridge.on_bytes, self.bridge.reset)
+        try:
+            self.server = SerialLineServer(host, port, self.bridge.on_bytes, self.bridge.reset)
+        except BaseException:
+            self.bridge.close()
+            raise
 
     def _write(self, data: bytes) -> None:
         if self.server is not None:

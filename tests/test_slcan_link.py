@@ -300,3 +300,9 @@ def test_a_scenario_names_a_bitrate_no_slcan_code_has():
         config.validate(data)
     slcan = config.validate(short(3.0, bus={"interface": "slcan", "channel": "/dev/ttyACM0"}))
     assert slcan.bus.bitrate == 1_000_000
+
+
+def test_a_port_in_use_is_named(adapter):
+    port = adapter.server.port
+    with pytest.raises(config.ConfigError, match=f"cannot listen on 127.0.0.1:{port}"):
+        SlcanAdapterServer("127.0.0.1", port, 1_000_000)
