@@ -181,18 +181,32 @@ def test_heartbeats_a_set_input_vel_round_trip_and_rtr_through_python_can(drives
     assert drives.figures()["lost"] == {"to_host": 0, "to_drives": 0}
 
 
+RUNNING_FRAMES = 200
+"""Frames through the adapter to the drives by which the controller is surely running: start-up
+takes 20 frames and a few periods of four."""
+
+
 def controller_run(adapter, tmp_path, fault, **overrides):
-    """A short real-time controller run through python-can's slcan; ``fault`` after 1 s."""
+    """A short real-time controller run through python-can's slcan; ``fault`` once it runs."""
     scenario = config.validate(short(4.0, **overrides))
-    timer = threading.Timer(1.0, fault)
+    done = threading.Event()
+
+    def inject():
+        while not done.wait(0.01):
+            if adapter.bridge.to_drives >= RUNNING_FRAMES:
+                fault()
+                return
+
     out = RunDirectory(tmp_path)
     out.begin()
     with drives_behind(adapter, scenario):
-        timer.start()
+        injector = threading.Thread(target=inject, daemon=True)
+        injector.start()
         try:
             summary = run_controller(scenario, "slcan", adapter.url, out)
         finally:
-            timer.cancel()
+            done.set()
+            injector.join()
     _, rows = read_trace(tmp_path / CONTROLLER_TRACE)
     assert json.loads((tmp_path / CONTROLLER_SUMMARY).read_text()) == summary
     log = list(can.LogReader(tmp_path / "can.log"))
