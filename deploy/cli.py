@@ -113,6 +113,11 @@ def _run(args: argparse.Namespace) -> int:
             operator_port=args.operator_port,
             announce=lambda text: print(text, file=sys.stderr, flush=True),
         )
+    elif args.slcan:
+        from deploy.slcan_run import run_slcan
+
+        port = 0 if args.operator_port is None else args.operator_port
+        summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port)
     else:
         run = InProcessRun(
             scenario,
@@ -182,6 +187,24 @@ def _firmware(args: argparse.Namespace) -> int:
     if args.out:
         out = RunDirectory(args.out)
         out.path.mkdir(parents=True, exist_ok=True)
+    if args.slcan_server:
+        from deploy.slcan_bridge import serve_firmware
+        from deploy.slcan_server import parse_address
+
+        if args.interface or args.channel:
+            raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
+        host, port = parse_address(args.slcan_server)
+        serve_firmware(
+            scenario,
+            host,
+            port,
+            out,
+            args.start_at,
+            not args.no_noise,
+            args.duration,
+            announce=lambda text: print(text, flush=True),
+        )
+        return 0
     interface = args.interface or scenario.bus.interface
     channel = args.channel or scenario.bus.channel
     serve = None
@@ -255,7 +278,7 @@ def _bench(args: argparse.Namespace) -> int:
         print(format_stress(stress))
         _write_json(args.json, {"stress": stress})
         return 0
-    with progress_bar(4, "bench", unit="stages") as update:
+    with progress_bar(5, "bench", unit="stages") as update:
         done = {"stages": 0}
 
         def stage(text: str) -> None:
@@ -331,6 +354,11 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument(
         "--processes", action="store_true", help="controller and firmware as separate processes"
     )
+    mode.add_argument(
+        "--slcan",
+        action="store_true",
+        help="real time, the drives behind a simulated SLCAN adapter in their own process",
+    )
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
@@ -364,6 +392,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--serve",
         action="store_true",
         help="host the bus: a python-can-remote server on 127.0.0.1 (its URL is printed)",
+    )
+    firmware.add_argument(
+        "--slcan-server",
+        metavar="[HOST:]PORT",
+        help="serve the drives behind a simulated SLCAN adapter on TCP (loopback; 0: a free port)",
     )
     firmware.set_defaults(handler=_firmware)
 

@@ -77,7 +77,10 @@ def run_controller(
     )
     clock = {"t": 0.0}
     faulty = wrap_faults(
-        open_bus(interface, channel), scenario.faults, lambda: clock["t"], "controller"
+        open_bus(interface, channel, bitrate=scenario.bus.bitrate),
+        scenario.faults,
+        lambda: clock["t"],
+        "controller",
     )
     node_faults = NodeFaults(scenario.faults)
     bus = TappedBus(

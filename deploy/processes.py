@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +118,24 @@ def run_processes(
     )
 
 
+@dataclass(frozen=True)
+class DriveLink:
+    """How a real-time run's controller reaches the simulated drives' process."""
+
+    mode: str
+    """The run's mode in summary.json."""
+    interface: str
+    """The controller's python-can interface."""
+    serve: tuple[str, ...]
+    """firmware-sim's options that make it serve the bus."""
+    announced: str
+    """The start of the line in which the drives' process gives the channel."""
+
+
+REMOTE_LINK = DriveLink("realtime", "remote", ("--serve",), "bus server on ")
+"""The drives host a python-can-remote server on 127.0.0.1."""
+
+
 def run_realtime(
     scenario: config.Scenario,
     config_path: Path,
@@ -123,15 +143,17 @@ def run_realtime(
     noise: bool = True,
     operator_port: int | None = None,
     announce: Callable[[str], None] = print,
+    link: DriveLink = REMOTE_LINK,
 ) -> dict[str, Any]:
     """--realtime: the controller in this process, the simulated drives in one of their own.
 
-    As on a robot, the drives are not in the controller's process: they host the bus (a
-    python-can-remote server on 127.0.0.1) and the controller joins it. The controller's loop
-    is the only busy thread here (its outputs go to the recorder process).
+    As on a robot, the drives are not in the controller's process: they serve the bus (``link``)
+    and the controller joins it. The controller's loop is the only busy thread here (its
+    outputs go to the recorder process). An interruption stops the robot, then the outputs
+    are merged, then it is raised again.
     """
     start_at = time.monotonic() + STARTUP_GRACE
-    command = [sys.executable, "-m", "deploy", "firmware-sim", str(config_path), "--serve"]
+    command = [sys.executable, "-m", "deploy", "firmware-sim", str(config_path), *link.serve]
     command += ["--out", str(out.path), "--start-at", repr(start_at)]
     command += [] if noise else ["--no-noise"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -140,11 +162,11 @@ def run_realtime(
     started = time.perf_counter()
     interrupted: KeyboardInterrupt | None = None
     try:
-        url = _served_url(firmware)
+        channel = _announced(firmware, link.announced)
         run_controller(
             scenario,
-            "remote",
-            url,
+            link.interface,
+            channel,
             out,
             start_at,
             operator_port,
@@ -162,32 +184,40 @@ def run_realtime(
             firmware.wait(timeout=10)
         except subprocess.TimeoutExpired:
             firmware.kill()
+            firmware.wait()
     wall = time.perf_counter() - started
     node_summary = json.loads(out.file(CONTROLLER_SUMMARY).read_text())
+    # The bus as the controller saw it (its can.log): the bits it sent and received.
     summary = _merge(
         scenario,
         out,
         wall,
         {"controller": os.getpid(), "firmware": firmware.pid},
         node_summary["bus_bits"],
-        "realtime",
+        link.mode,
     )
     if interrupted is not None:
         raise interrupted
     return summary
 
 
-def _served_url(firmware: subprocess.Popen[str], timeout: float = 30.0) -> str:
-    """The bus URL the drives' process prints once it serves."""
-    assert firmware.stdout is not None
+def _announced(process: subprocess.Popen[str], prefix: str, timeout: float = 30.0) -> str:
+    """The channel the drives' process announces on a line starting with ``prefix``."""
+    assert process.stdout is not None
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        line = firmware.stdout.readline()
-        if line.startswith("bus server on "):
-            return line.split()[-1]
-        if not line and firmware.poll() is not None:
+        ready, _, _ = select.select([process.stdout], [], [], 0.1)
+        if ready:
+            line = process.stdout.readline()
+            if line.startswith(prefix):
+                return line[len(prefix) :].strip()
+            if not line:
+                break
+        if process.poll() is not None:
             break
-    raise MecanumHilError(f"the simulated drives did not serve a bus (exit {firmware.poll()})")
+    raise MecanumHilError(
+        f"the simulated drives did not serve their bus (exit code {process.poll()})"
+    )
 
 
 def _merge(
