@@ -21,5 +21,5 @@ gains: {position_p: [1.0, 1.0], position_d: [1.0, 1.0], orientation: 0.75, trans
 sigma:
   initial: 0
   switches: [[10.0, 1], [16.0, 0], [30.0, 1], [36.0, 0]]
-noise: {q: 0.4, k: 0.1, seed: 1}
+noise: {model: sampled, q: 0.4, k: 0.1, step: 0.001, seed: 1}
 controller: {rate_hz: 100}

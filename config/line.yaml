@@ -19,6 +19,6 @@ gains: {position_p: [1.0, 1.0], position_d: [1.0, 1.0], orientation: 0.75, trans
 sigma:
   initial: 0
   switches: [[24.0, 1], [34.0, 0]]
-noise: {q: 0.4, k: 0.1, seed: 2}
+noise: {model: sampled, q: 0.4, k: 0.1, step: 0.001, seed: 2}
 controller: {rate_hz: 100}
 supervisor: {min_sagittal_speed: 0.2, fallback_sagittal_speed: 0.08, max_yaw_rate: 2.0}

@@ -20,6 +20,8 @@ from typing import Any
 
 import can
 
+from controller.compensation import Compensation, predicted_pose
+from controller.drive_model import DriveParams
 from controller.form import ModelForm, check_sigma
 from controller.odometry import Odometry
 from controller.setup import build_law, build_supervisor
@@ -27,7 +29,7 @@ from controller.supervisor import ModeController
 from controller.trajectories import Reference, SigmaSchedule
 from mecanum import config
 from mecanum.errors import SafetyError, SingularityError, StartupError
-from mecanum.kinematics import WHEELS, inverse
+from mecanum.kinematics import WHEELS, forward, inverse
 from mecanum.protocol import (
     AxisState,
     Codec,
@@ -146,6 +148,7 @@ class ControllerNode:
         self._lock = threading.Lock()
         self._mode_override: int | None = None
         self._pause_requested = False
+        self.compensation = build_compensation(scenario)
 
     # -- operator interface (thread-safe) -------------------------------------------------
     def request_mode(self, sigma: int) -> None:
@@ -222,19 +225,32 @@ class ControllerNode:
             (fl.position * a, fr.position * b, rr.position * c, rl.position * d)
         )
         x = [px, py, theta, self.v1, self.v2]
+        compensation, law_time, law_sample = self.compensation, tau, sample
+        if compensation is not None:
+            x = self._predicted_state(t, x)
+            if compensation.dead_time > 0.0:
+                law_time = tau + compensation.dead_time
+                law_sample = self.reference(law_time)
 
         with self._lock:
-            decision, (u1, u2, u3) = self.mode.step(tau, x, requested, sample)
+            decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
         theta_ref = decision.orientation(sample)
         wheels = inverse(self.geometry, self.v1, self.v2, u3)
         peak = max(abs(wheels[0]), abs(wheels[1]), abs(wheels[2]), abs(wheels[3]))
         limit = self._max_wheel_speed
-        if peak > limit:
+        clipped = peak > limit
+        if clipped:
             # Scale the twist, not single wheels, so the robot keeps its direction of motion; the
             # extension states take the scaled values so the law does not wind up.
             scale = limit / peak
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
+        if compensation is not None:
+            compensation.expect_heading(x[2] + u3 * h)
+            rates = inverse(self.geometry, u1, u2, compensation.yaw_acceleration(u3))
+            wheels, trimmed = compensation.bounded_command(wheels, rates, limit)
+            clipped = clipped or trimmed
+        if clipped:
             self.counters.clipped_commands += 1
         self._send_wheels(wheels, t)
         row = (
@@ -246,6 +262,22 @@ class ControllerNode:
         self.v2 += u2 * h
         self.running_steps += 1
         return row
+
+    def _predicted_state(self, t: float, x: list[float]) -> list[float]:
+        """The state the command will act on (controller/compensation.py)."""
+        compensation = self.compensation
+        assert compensation is not None
+        feedback = self._feedback
+        speeds = [drive.velocity * factor for drive, factor in feedback]
+        if self.running_steps == 0:
+            compensation.reset(t, speeds)
+        compensation.advance_to(t)
+        sampled_at = [t if drive.encoder_at is None else drive.encoder_at for drive, _ in feedback]
+        shifts, offsets = compensation.predict(t, speeds, sampled_at)
+        px, py, theta = predicted_pose(self.geometry, (x[0], x[1], x[2]), shifts)
+        d1, d2, _ = forward(self.geometry, *offsets)
+        self.v1, self.v2 = compensation.align(theta, self.v1, self.v2)
+        return [px, py, theta, self.v1 + d1, self.v2 + d2]
 
     # -- start-up --------------------------------------------------------------------------
     def _starting(self, t: float) -> None:
@@ -437,6 +469,8 @@ class ControllerNode:
             signals = {"Input_Vel": speed * to_motor, "Input_Torque_FF": 0.0}
             send(encode(_SET_INPUT_VEL, node, signals, t))
         self.last_command_at = t
+        if self.compensation is not None and self.compensation.started:
+            self.compensation.sent(t, wheels)
 
 
 def state_name(state: int) -> str:
@@ -445,3 +479,19 @@ def state_name(state: int) -> str:
         return AxisState(state).name
     except ValueError:
         return f"state {state}"
+
+
+def build_compensation(scenario: config.Scenario) -> Compensation | None:
+    """The delay and lag compensation of ``controller.*``, or None when it is off."""
+    settings, robot = scenario.controller, scenario.robot
+    if not settings.compensation:
+        return None
+    scaling = WheelScaling.of(robot)
+    ramp = settings.ramp_rate
+    if scenario.drive.input_mode == "passthrough" or ramp is None:
+        ramp = math.inf
+    params = [
+        DriveParams(settings.drive_lag, settings.dead_time, abs(scaling.to_wheel(w, ramp)))
+        for w in WHEELS
+    ]
+    return Compensation(params, scenario.period)

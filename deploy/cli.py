@@ -23,7 +23,7 @@ EXIT_INTERRUPTED = 130
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from deploy.figures import save_paper_figure
+    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
     from deploy.metrics import TRACE_COLUMNS
     from deploy.outputs import FIGURE, RunDirectory
     from deploy.progress import progress_bar
@@ -42,6 +42,7 @@ def _simulate(args: argparse.Namespace) -> int:
         writer.close()
     title = f"{Path(args.config).stem}: {args.controller} law"
     save_paper_figure(TRACE_COLUMNS, result.trace, out.file(FIGURE), title)
+    save_noise_figure(TRACE_COLUMNS, result.trace, out.file(NOISE_FIGURE), title)
     telemetry = record_trace(
         out.file(RECORDING),
         scenario,
@@ -256,7 +257,7 @@ def _schema(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from deploy.figures import save_paper_figure
+    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
     from deploy.outputs import FIGURE, TRACE, read_trace
 
     directory = Path(args.dir)
@@ -266,6 +267,9 @@ def _plot(args: argparse.Namespace) -> int:
     columns, rows = read_trace(trace_path)
     path = save_paper_figure(columns, rows, directory / FIGURE, directory.name)
     print(f"wrote {path}")
+    noise_path = save_noise_figure(columns, rows, directory / NOISE_FIGURE, directory.name)
+    if noise_path is not None:
+        print(f"wrote {noise_path}")
     return 0
 
 

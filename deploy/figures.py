@@ -83,3 +83,42 @@ def save_paper_figure(
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
+
+
+NOISE_FIGURE = "noise.png"
+NOISE_LABELS = ("$n_1$ [m/s$^2$]", "$n_2$ [m/s$^2$]", "$n_3$ [rad/s]")
+
+
+def has_noise(columns: Sequence[str], trace: np.ndarray) -> bool:
+    """Whether the trace carries a noise realisation (n1, n2, n3 not all zero)."""
+    names = ("n1", "n2", "n3")
+    if not set(names) <= set(columns) or trace.size == 0:
+        return False
+    return bool(np.any(trace[:, [list(columns).index(n) for n in names]] != 0.0))
+
+
+def noise_figure(columns: Sequence[str], trace: np.ndarray, title: str = "") -> Figure:
+    """The paper's noise figure: one realisation of the three components added to u."""
+    col = {name: trace[:, i] for i, name in enumerate(columns)}
+    figure, axes = plt.subplots(1, 3, figsize=(13, 3.2), layout="constrained")
+    for ax, name, label in zip(axes, ("n1", "n2", "n3"), NOISE_LABELS, strict=True):
+        ax.plot(col["t"], col[name], color="k", lw=1.0)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+        ax.set_xlim(col["t"][0], col["t"][-1])
+        ax.grid(alpha=0.3)
+    if title:
+        figure.suptitle(title, x=0.02, ha="left")
+    return figure
+
+
+def save_noise_figure(
+    columns: Sequence[str], trace: np.ndarray, path: Path, title: str = ""
+) -> Path | None:
+    """Write the noise figure beside a run's figure; None (nothing written) without noise."""
+    if not has_noise(columns, trace):
+        return None
+    figure = noise_figure(columns, trace, f"{title}: noise added to u" if title else "")
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

@@ -39,7 +39,10 @@ log = logging.getLogger(__name__)
 TRUTH_COLUMNS = ("x_true", "y_true", "theta_true")
 NODE_COLUMNS: tuple[str, ...] = (*RECORD_COLUMNS, "t_node")
 """A controller's own trace: its record and the node time [s] of each row."""
-HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *TRUTH_COLUMNS)
+NOISE_COLUMNS = ("n1", "n2", "n3")
+"""The actuation noise the simulated drives add to u (units of u; zero without noise)."""
+PLANT_COLUMNS: tuple[str, ...] = (*TRUTH_COLUMNS, *NOISE_COLUMNS)
+HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *PLANT_COLUMNS)
 
 
 REALTIME_SWITCH_INTERVAL = 0.0005
@@ -269,7 +272,7 @@ class InProcessRun:
             self._row(row)
 
     def _row(self, row: tuple[float, ...]) -> None:
-        full = (*row, self.clock, *self.firmware.plant.pose)
+        full = (*row, self.clock, *self.firmware.plant.pose, *self.firmware.noise_value)
         self.rows.append(full)
         self.writer.write(full)
 
@@ -421,11 +424,11 @@ class InProcessRun:
         summary = self.summary()
         if self.out is not None:
             if self.rows:
-                from deploy.figures import save_paper_figure
+                from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
                 from deploy.outputs import FIGURE
 
-                save_paper_figure(
-                    HIL_COLUMNS, np.array(self.rows), self.out.file(FIGURE), "HIL run"
-                )
+                rows = np.array(self.rows)
+                save_paper_figure(HIL_COLUMNS, rows, self.out.file(FIGURE), "HIL run")
+                save_noise_figure(HIL_COLUMNS, rows, self.out.file(NOISE_FIGURE), "HIL run")
             self.out.write_summary(summary)
         return summary

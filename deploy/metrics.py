@@ -15,8 +15,11 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
     "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
     *(f"wheel_{w.key}" for w in WHEELS),
+    "n1", "n2", "n3",
 )  # fmt: skip
-"""SI units and radians; wheel speeds [rad/s] from the inverse kinematics of (v1, v2, u3)."""
+"""SI units and radians; wheel speeds [rad/s] from the inverse kinematics of (v1, v2, u3);
+(n1, n2, n3) the actuation noise added to u (zero without noise)."""
+NOISE_COLUMNS = ("n1", "n2", "n3")
 
 
 def _col(trace: np.ndarray, name: str, columns: Sequence[str] = TRACE_COLUMNS) -> np.ndarray:

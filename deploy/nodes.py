@@ -132,14 +132,14 @@ def run_firmware(
     plant_file = out.file(PLANT_TRACE).open("w", newline="") if out else None
     plant = csv.writer(plant_file) if plant_file else None
     if plant:
-        plant.writerow(("t_node", "x_true", "y_true", "theta_true"))
+        plant.writerow(("t_node", "x_true", "y_true", "theta_true", "n1", "n2", "n3"))
     sample_every = max(1, round(scenario.drive.encoder_period / scenario.drive.physics_step))
     tick = max(scenario.drive.physics_step, 0.001)
 
     def step(t: float) -> bool:
         node.step(t)
         if plant is not None and node.ticks % sample_every < max(1, round(tick / node.dt)):
-            plant.writerow((repr(t), *map(repr, node.plant.pose)))
+            plant.writerow((repr(t), *map(repr, (*node.plant.pose, *node.noise_value))))
         return duration is None or t < duration
 
     try:
@@ -153,7 +153,8 @@ def run_firmware(
         bus.shutdown()
 
 
-def read_plant(path: Path) -> list[tuple[float, float, float, float]]:
+def read_plant(path: Path) -> list[tuple[float, ...]]:
+    """(t_node, x_true, y_true, theta_true, n1, n2, n3) rows; a torn last row is skipped."""
     with path.open() as handle:
         rows = list(csv.reader(handle))[1:]
-    return [tuple(float(v) for v in row) for row in rows if len(row) == 4]  # type: ignore[misc]
+    return [tuple(float(v) for v in row) for row in rows if len(row) == 7]

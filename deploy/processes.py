@@ -121,10 +121,13 @@ def _merge(
     plant = np.array(read_plant(out.file(PLANT_TRACE)))
     node_summary = json.loads(out.file(CONTROLLER_SUMMARY).read_text())
     t_node = rows[:, columns.index("t_node")] if rows.size else np.empty(0)
+    plant_columns = len(HIL_COLUMNS) - len(NODE_COLUMNS)
     truth = (
-        np.column_stack([np.interp(t_node, plant[:, 0], plant[:, i]) for i in (1, 2, 3)])
+        np.column_stack(
+            [np.interp(t_node, plant[:, 0], plant[:, i]) for i in range(1, plant_columns + 1)]
+        )
         if rows.size
-        else np.empty((0, 3))
+        else np.empty((0, plant_columns))
     )
     merged = np.column_stack([rows, truth]) if rows.size else np.empty((0, len(HIL_COLUMNS)))
     writer = out.trace_writer(HIL_COLUMNS)
@@ -133,9 +136,10 @@ def _merge(
     summary: dict[str, Any] = {"controller": "unified", "mode": "processes"}
     if merged.size:
         summary.update(summarize(scenario, merged, [], None, HIL_COLUMNS, "_true"))
-        from deploy.figures import save_paper_figure
+        from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
 
         save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), "HIL run (processes)")
+        save_noise_figure(HIL_COLUMNS, merged, out.file(NOISE_FIGURE), "HIL run (processes)")
     from controller.supervisor import SwitchEvent
     from deploy.telemetry import RECORDING, record_trace
 

@@ -2,7 +2,8 @@
 
 The supervisor decides once per control period (as on the robot); within a period the law is
 evaluated continuously inside the ODE, so the designed error dynamics hold to the integrator's
-tolerance. Actuation noise, when configured, is an exact OU sample held over each period.
+tolerance. Actuation noise, when configured, is drawn at ``noise.step`` in the scenario's reading
+(mecanum/noise.py) and its value at the start of each period is added to u over that period.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from deploy.metrics import TRACE_COLUMNS, summarize
 from mecanum import config
 from mecanum.errors import SingularityError
 from mecanum.kinematics import inverse
-from mecanum.noise import OrnsteinUhlenbeck
+from mecanum.noise import noise_process
 
 RTOL = 1e-10
 ATOL = 1e-10
@@ -191,7 +192,7 @@ def integrate(
     noise_source = None
     if noise and scenario.noise is not None and scenario.noise.q > 0:
         spec = scenario.noise
-        noise_source = OrnsteinUhlenbeck(spec.q, spec.k, period, spec.seed)
+        noise_source = noise_process(spec.model, spec.q, spec.k, spec.step, spec.seed)
     geometry = scenario.robot.geometry
     x = list(scenario.initial_state.as_tuple())
     rows = np.empty((steps + 1, len(TRACE_COLUMNS)))
@@ -206,12 +207,12 @@ def integrate(
             decision = loop.decide(t, x, requested, sample)
             x = loop.prepare(t, x, decision, sample)
             u = loop.inputs(x, decision, sample)
-            n = zero if noise_source is None else noise_source.value
+            n = zero if noise_source is None else noise_source.advance_to(t)
             theta_ref = decision.orientation(sample)[0]
             wheels = inverse(geometry, x[3], x[4], u[2] + n[2])
             rows[k] = (
                 t, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref,
-                *x, u[0] + n[0], u[1] + n[1], u[2] + n[2], *wheels,
+                *x, u[0] + n[0], u[1] + n[1], u[2] + n[2], *wheels, *n,
             )  # fmt: skip
             recorded = k + 1
             if k == steps:
@@ -226,8 +227,6 @@ def integrate(
         if not solution.success:
             raise RuntimeError(f"integration failed at t = {t:.3f} s: {solution.message}")
         x = solution.y[:, -1].tolist()
-        if noise_source is not None:
-            noise_source.step()
         if progress is not None:
             progress(t + period)
     return Integration(rows[:recorded], list(loop.events), stop_reason)

@@ -50,7 +50,9 @@ class Axis:
         self.input_vel = 0.0
         self.setpoint = 0.0
         self.velocity = 0.0
-        self.position = 0.0
+        self.position = 0.5 / params.counts_per_rev
+        """[rev]; a wheel at rest sits inside a count, not on its edge: starting on an edge would
+        bias every later (truncated) estimate by half a count against the first one."""
         self.errors = AxisError.NONE
         self.disarm_reason = AxisError.NONE
         self.current_limit = 10.0

@@ -17,7 +17,7 @@ from firmware_sim.axis import Axis, AxisParams
 from firmware_sim.plant import Plant
 from mecanum import config
 from mecanum.kinematics import WHEELS, Wheel, inverse
-from mecanum.noise import OrnsteinUhlenbeck
+from mecanum.noise import VelocityDisturbance, noise_process
 from mecanum.protocol import Codec, Command, WheelScaling
 from mecanum.reception import pending_frames
 
@@ -49,9 +49,10 @@ class FirmwareNode:
         self.plant = Plant(robot.geometry, (start.x, start.y, start.theta))
         self.geometry = robot.geometry
         spec = scenario.noise
-        self.noise = None
+        self.noise: VelocityDisturbance | None = None
         if noise and spec is not None and spec.q > 0:
-            self.noise = OrnsteinUhlenbeck(spec.q, spec.k, drive.physics_step, spec.seed)
+            process = noise_process(spec.model, spec.q, spec.k, spec.step, spec.seed)
+            self.noise = VelocityDisturbance(process)
         self.dt = drive.physics_step
         self.encoder_every = max(1, round(drive.encoder_period / self.dt))
         self.heartbeat_every = max(1, round(drive.heartbeat_period / self.dt))
@@ -73,6 +74,11 @@ class FirmwareNode:
     @property
     def silent(self) -> bool:
         return self.silent_nodes == set(self.axes)
+
+    @property
+    def noise_value(self) -> tuple[float, float, float]:
+        """The noise on u now (n1, n2, n3), zero without noise."""
+        return (0.0, 0.0, 0.0) if self.noise is None else self.noise.value
 
     @property
     def t(self) -> float:
@@ -116,7 +122,7 @@ class FirmwareNode:
             self.ticks += 1
             now = self.ticks * dt
             if noise is not None:
-                self._disturb(noise.step().tolist())
+                self._disturb(noise.advance(now))
             for axis in axes:
                 axis.advance(now, dt)
             fl, fr, rr, rl = axes
@@ -135,10 +141,13 @@ class FirmwareNode:
             self._cyclic()
 
     def _disturb(self, twist: Sequence[float]) -> None:
-        """The paper's actuation noise as a body twist [m/s, m/s, rad/s] the wheels really make.
+        """The paper's noise on u (eq. lowpass-noise) as the body twist it adds to the robot's.
 
-        Mapped onto the four wheels by the inverse kinematics, so the encoders see it and the
-        controller can correct it (a slip the encoders cannot see would be a different fault).
+        ``twist`` = (integral of n1 [m/s], integral of n2 [m/s], n3 [rad/s]): the noise on the
+        accelerations u1, u2 moves the velocities, the noise on u3 the yaw rate, as in the
+        offline model. Mapped onto the four wheels by the inverse kinematics, so the encoders see
+        it and the controller can correct it (a slip the encoders cannot see would be a
+        different fault).
         """
         for wheel, speed in zip(WHEELS, inverse(self.geometry, *twist), strict=True):
             self._wheel_axes[wheel][1].disturbance = self.scaling.to_motor(wheel, speed)

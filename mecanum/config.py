@@ -213,6 +213,14 @@ class Noise(Section):
     q: Real = _field(description="Intensity q of the white input mu.", ge=0)
     k: Real = _field(description="Filter pole k [1/s].", gt=0)
     seed: StrictInt = _field(0, "Random seed.", ge=0)
+    model: Literal["sampled", "continuous"] = _field(
+        "continuous",
+        "continuous: the OU process, exact (std q/sqrt(2k)); sampled: mu ~ N(0, q^2 I) each step, "
+        "n += step (-k n + mu) (std ~ q sqrt(step/2k)).",
+    )
+    step: Real = _field(
+        0.001, "Step at which the noise is drawn, independent of the control rate [s].", gt=0, le=1
+    )
 
 
 class ControllerSettings(Section):
@@ -239,6 +247,19 @@ class ControllerSettings(Section):
     )
     startup_timeout: Real = _field(
         2.0, "How long start-up waits for all four heartbeats [s].", gt=0, le=60
+    )
+    compensation: bool = _field(
+        True, "Predict over the drives' dead time and feed their lag forward (the keys below)."
+    )
+    drive_lag: Real = _field(
+        0.02, "The drives' velocity lag time constant, as measured by identify [s].", ge=0, le=1
+    )
+    dead_time: Real = _field(
+        0.0, "From a velocity command to the drive's response, as measured by identify [s].",
+        ge=0, le=0.5,
+    )  # fmt: skip
+    ramp_rate: Real | None = _field(
+        100.0, "The drives' VEL_RAMP rate, as measured by identify; absent: none [rev/s^2].", gt=0
     )
 
 

@@ -1,0 +1,156 @@
+"""Delay and lag compensation: the wheel commands the drives need to reach the law's velocities.
+
+The law of Theorem 1 assumes that the wheels turn at the commanded speeds at once. Real drives
+answer a command after a dead time L and follow it through a first-order lag tau behind a
+setpoint ramp (controller/drive_model.py). Each period the compensation
+
+1. predicts each wheel over the delay: from its latest encoder sample (angle, speed, time t_e),
+   the model's response to the commands in flight carries it to t + L, plus the measured
+   speed's departure from the model's (a disturbance the encoders saw, held);
+2. gives the law the state it will act on: the pose at t + L, and the velocities (v1, v2)
+   corrected by that departure;
+3. feeds the lag forward: command = w + T w', with w the wheel speeds of the law's (v1, v2, u3)
+   and w' those of its accelerations (u1, u2, u3'), T = h / (1 - exp(-h / tau)) so that the
+   wheel is on the law's ramp at the end of each held period.
+
+Pure: no bus, no clock; the node gives every time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+
+from controller.drive_model import DriveModel, DriveParams, feedforward_horizon
+from mecanum.kinematics import Geometry, forward
+
+Quad = tuple[float, float, float, float]
+HISTORY = 64
+"""Model states kept to compare with encoder samples that arrived late [periods]."""
+
+
+class Compensation:
+    """Four drive models fed with the commands sent; wheel order FL, FR, RR, RL."""
+
+    def __init__(self, params: Sequence[DriveParams], period: float) -> None:
+        self.models = [DriveModel(p) for p in params]
+        self.period = period
+        self.dead_time = params[0].dead_time
+        self.horizons = [feedforward_horizon(p.lag, period) for p in params]
+        self._history: deque[tuple[float, Quad, Quad]] = deque(maxlen=HISTORY)
+        self._last_rate: float | None = None
+        self._expected_heading: float | None = None
+
+    def reset(self, t: float, speeds: Sequence[float]) -> None:
+        """Start the models at time t [s] from the measured wheel speeds [rad/s]."""
+        for model, w in zip(self.models, speeds, strict=True):
+            model.reset(t, w)
+        self._history.clear()
+        self._last_rate = None
+        self._expected_heading = None
+        self._record()
+
+    @property
+    def started(self) -> bool:
+        """Whether the models run (from the first period of control on)."""
+        return bool(self._history)
+
+    def _record(self) -> None:
+        m = self.models
+        self._history.append(
+            (
+                m[0].t,
+                (m[0].speed, m[1].speed, m[2].speed, m[3].speed),
+                (m[0].angle, m[1].angle, m[2].angle, m[3].angle),
+            )
+        )
+
+    def advance_to(self, t: float) -> None:
+        if self.models[0].t >= t:
+            return
+        for model in self.models:
+            model.advance_to(t)
+        self._record()
+
+    def sent(self, t: float, commands: Sequence[float]) -> None:
+        """The wheel commands [rad/s] sent at time t [s]."""
+        self.advance_to(t)
+        for model, command in zip(self.models, commands, strict=True):
+            model.send(t, command)
+
+    def _at(self, t: float) -> tuple[Quad, Quad]:
+        """The model's (speeds, angles) at the recorded time nearest t."""
+        best = min(self._history, key=lambda entry: abs(entry[0] - t))
+        return best[1], best[2]
+
+    def predict(
+        self, t: float, speeds: Sequence[float], sampled_at: Sequence[float]
+    ) -> tuple[list[float], list[float]]:
+        """Wheel-angle increments [rad] from the samples to t + L, and the speed offsets [rad/s].
+
+        ``speeds``: measured wheel speeds, sampled at the node times ``sampled_at`` [s].
+        """
+        end = t + self.dead_time
+        shifts, offsets = [], []
+        for i, model in enumerate(self.models):
+            model_speeds, model_angles = self._at(sampled_at[i])
+            ahead = model.copy()
+            ahead.advance_to(end)
+            offset = speeds[i] - model_speeds[i]
+            shifts.append(ahead.angle - model_angles[i] + offset * (end - sampled_at[i]))
+            offsets.append(offset)
+        return shifts, offsets
+
+    def command(self, wheels: Sequence[float], accelerations: Sequence[float]) -> list[float]:
+        """The lag feed-forward w + T w' per wheel [rad/s]."""
+        return [w + h * a for w, a, h in zip(wheels, accelerations, self.horizons, strict=True)]
+
+    def bounded_command(
+        self, wheels: Sequence[float], accelerations: Sequence[float], limit: float
+    ) -> tuple[Quad, bool]:
+        """:meth:`command` with its feed-forward part scaled so no wheel exceeds ``limit``.
+
+        ``wheels`` are within the limit already; returns the command and whether it was trimmed.
+        """
+        extra = [h * a for a, h in zip(accelerations, self.horizons, strict=True)]
+        scale = 1.0
+        for w, e in zip(wheels, extra, strict=True):
+            if abs(w + e) > limit and e != 0.0:
+                scale = min(scale, max(0.0, (math.copysign(limit, e) - w) / e))
+        fl, fr, rr, rl = (w + scale * e for w, e in zip(wheels, extra, strict=True))
+        return (fl, fr, rr, rl), scale < 1.0
+
+    def align(self, theta: float, v1: float, v2: float) -> tuple[float, float]:
+        """The extension (v1, v2) [m/s] turned by the heading the robot lost or gained [rad].
+
+        The law integrates (v1, v2) in the body frame assuming theta' = u3; a drive that lags
+        in yaw leaves the body elsewhere, and the same body velocity would then point the wrong
+        way in the plane. Turning it by (expected - actual heading) keeps the world velocity the
+        law integrated.
+        """
+        expected = self._expected_heading
+        if expected is None:
+            return v1, v2
+        c, s = math.cos(expected - theta), math.sin(expected - theta)
+        return c * v1 - s * v2, s * v1 + c * v2
+
+    def expect_heading(self, theta: float) -> None:
+        """The heading [rad] the law expects at the next period (theta + u3 h)."""
+        self._expected_heading = theta
+
+    def yaw_acceleration(self, u3: float) -> float:
+        """u3' by the backward difference of the law's yaw rate over one period [rad/s^2]."""
+        last, self._last_rate = self._last_rate, u3
+        return 0.0 if last is None else (u3 - last) / self.period
+
+
+def predicted_pose(
+    geometry: Geometry, pose: tuple[float, float, float], shifts: Sequence[float]
+) -> tuple[float, float, float]:
+    """The pose after the wheel-angle increments ``shifts`` [rad] (odometry's midpoint rule)."""
+    dx, dy, dtheta = forward(geometry, *shifts)
+    x, y, theta = pose
+    heading = theta + 0.5 * dtheta
+    c, s = math.cos(heading), math.sin(heading)
+    return x + dx * c - dy * s, y + dx * s + dy * c, theta + dtheta
