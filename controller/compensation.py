@@ -38,6 +38,9 @@ class Compensation:
         self.period = period
         self.dead_time = params[0].dead_time
         self.horizons = [feedforward_horizon(p.lag, period) for p in params]
+        self.catch_up = [_catch_up_gain(p.lag, period) for p in params]
+        self._ahead: list[float] = [0.0] * len(params)
+        """The model's wheel speeds [rad/s] when the next command takes effect."""
         self._history: deque[tuple[float, Quad, Quad]] = deque(maxlen=HISTORY)
         self._last_rate: float | None = None
         self._expected_heading: float | None = None
@@ -99,6 +102,7 @@ class Compensation:
             ahead.advance_to(end)
             offset = speeds[i] - model_speeds[i]
             shifts.append(ahead.angle - model_angles[i] + offset * (end - sampled_at[i]))
+            self._ahead[i] = ahead.speed
             offsets.append(offset)
         return shifts, offsets
 
@@ -113,7 +117,12 @@ class Compensation:
 
         ``wheels`` are within the limit already; returns the command and whether it was trimmed.
         """
-        extra = [h * a for a, h in zip(accelerations, self.horizons, strict=True)]
+        extra = [
+            h * a + g * (w - ahead)
+            for w, a, h, g, ahead in zip(
+                wheels, accelerations, self.horizons, self.catch_up, self._ahead, strict=True
+            )
+        ]
         scale = 1.0
         for w, e in zip(wheels, extra, strict=True):
             if abs(w + e) > limit and e != 0.0:
@@ -143,6 +152,14 @@ class Compensation:
         """u3' by the backward difference of the law's yaw rate over one period [rad/s^2]."""
         last, self._last_rate = self._last_rate, u3
         return 0.0 if last is None else (u3 - last) / self.period
+
+
+def _catch_up_gain(lag: float, period: float) -> float:
+    """exp(-h / tau) / (1 - exp(-h / tau)): the share of a wheel's lag behind its command that a
+    held command must add to close it within one period (0 without lag)."""
+    if lag <= 0.0:
+        return 0.0
+    return math.exp(-period / lag) / -math.expm1(-period / lag)
 
 
 def predicted_pose(

@@ -207,6 +207,39 @@ def _faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify(args: argparse.Namespace) -> int:
+    import can
+
+    from deploy.identify import format_estimates, identify, write_controller
+
+    scenario = config.load(args.config)
+    tap = None
+    bus_log = None
+    if args.out:
+        from deploy.buses import TappedBus
+        from deploy.buslog import CAN_LOG, BusLog
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        bus_log = BusLog(out / CAN_LOG)
+        log = bus_log
+
+        def tap(bus: can.BusABC) -> can.BusABC:
+            return TappedBus(bus, on_send=lambda m: log.record(m, rx=False), on_recv=log.record)
+
+    print(f"identify {Path(args.config).name}: robot on blocks, wheels free", file=sys.stderr)
+    try:
+        result = identify(scenario, args.interface, args.channel, tap)
+    finally:
+        if bus_log is not None:
+            bus_log.close()
+    print(format_estimates(result, scenario))
+    if args.write:
+        write_controller(Path(args.write), result.controller_values())
+        print(f"wrote the controller values into {args.write}")
+    return 0 if result.confirmed_idle else 1
+
+
 def _write_json(path: str | None, data: object) -> None:
     """The --json file of a command, when one was asked for."""
     if path:
@@ -354,6 +387,17 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
     faults.add_argument("--json", help="also write the rows to this file")
     faults.set_defaults(handler=_faults)
+
+    identify_parser = commands.add_parser(
+        "identify",
+        parents=[node_options],
+        help="measure the drives' lag, dead time and ramp (robot on blocks)",
+    )
+    identify_parser.add_argument(
+        "--write", metavar="FILE", help="set the controller values in FILE"
+    )
+    identify_parser.add_argument("--out", help="directory for can.log")
+    identify_parser.set_defaults(handler=_identify)
 
     bench = commands.add_parser("bench", help="measure the stack's speed figures")
     bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")
