@@ -8,6 +8,7 @@ import yaml
 
 from deploy.cli import main
 from deploy.outputs import read_trace
+from mecanum.noise import noise_process
 from tests.conftest import CONFIG, scenario_data
 
 REQUIRED_COLUMNS = [
@@ -86,6 +87,13 @@ def test_same_seed_same_trace_byte_for_byte(tmp_path):
         traces.append((tmp_path / f"o{run}" / "trace.csv").read_bytes())
     assert traces[0] == traces[1]
     assert traces[0] != traces[2]
+    # the noise added to u is in the trace (the continuous reading, drawn each 1 ms) and drawn
+    columns, rows = read_trace(tmp_path / "o0" / "trace.csv")
+    process = noise_process("continuous", 0.4, 0.1, 0.001, seed=5)
+    expected = np.array([process.advance_to(t).copy() for t in rows[:, 0]])
+    noise = rows[:, [columns.index(n) for n in ("n1", "n2", "n3")]]
+    assert np.allclose(noise, expected, rtol=1e-12, atol=1e-15)
+    assert (tmp_path / "o0" / "noise.png").stat().st_size > 10_000
 
 
 def test_check_prints_the_resolved_configuration(capsys):
@@ -103,8 +111,11 @@ def test_schema_is_json_schema(capsys):
 
 
 def test_a_baseline_that_meets_its_singularity_ends_with_its_reason(tmp_path, capsys):
+    # the continuous reading's noise (std 0.89) drives the naive law into v1 = 0
+    path = tmp_path / "line.yaml"
+    path.write_text((CONFIG / "line.yaml").read_text().replace("sampled", "continuous"))
     out = tmp_path / "naive"
-    code = main(["simulate", str(CONFIG / "line.yaml"), "--out", str(out), "--controller", "naive"])
+    code = main(["simulate", str(path), "--out", str(out), "--controller", "naive"])
     assert code == 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stop_reason"].startswith("naive energy-saving law is singular at v1 = 0 (t = ")

@@ -1,0 +1,76 @@
+"""identify against the simulated drives with known parameters (lockstep, virtual bus)."""
+
+import can
+import pytest
+import yaml
+
+from deploy.buses import TappedBus
+from deploy.buslog import BusLog
+from deploy.identify import identify, write_controller
+from mecanum import config
+from mecanum.kinematics import WHEELS
+from mecanum.protocol import AxisState, Codec, Command
+from tests.conftest import CONFIG, scenario_data
+
+LAGS = (0.015, 0.02, 0.025, 0.03)  # [s]
+RAMPS = (80.0, 100.0, 120.0, 150.0)  # [rev/s^2]
+DEAD_TIME = 0.02  # a 19 ms bus delay to the drives, released on the 2 ms lockstep grid
+
+
+def test_identify_recovers_each_drive_and_leaves_them_idle(tmp_path):
+    data = scenario_data(faults={"delay": 0.019, "direction": "to_drives"})
+    scenario = config.validate(data)
+    log_path = tmp_path / "can.log"
+    bus_log = BusLog(log_path)
+
+    def tap(bus):
+        return TappedBus(bus, on_send=lambda m: bus_log.record(m, rx=False))
+
+    def known_drives(firmware):
+        for wheel, lag, ramp in zip(WHEELS, LAGS, RAMPS, strict=True):
+            axis = firmware.axes[scenario.robot.node_id(wheel)]
+            axis.params.time_constant, axis.params.vel_ramp_rate = lag, ramp
+
+    result = identify(scenario, tap=tap, firmware_setup=known_drives)
+    bus_log.close()
+    for wheel, lag, ramp in zip(WHEELS, LAGS, RAMPS, strict=True):
+        estimate = result.estimates[wheel]
+        assert estimate.lag == pytest.approx(lag, rel=0.1), wheel
+        assert estimate.ramp == pytest.approx(ramp, rel=0.1), wheel
+        assert estimate.dead_time == pytest.approx(DEAD_TIME, rel=0.1), wheel
+    assert result.confirmed_idle
+    # on the wire: each drive's last velocity command is zero, its last state request IDLE
+    codec = Codec()
+    last_velocity, last_state = {}, {}
+    for message in can.LogReader(log_path):
+        frame = codec.decode(message)
+        if frame.command is Command.SET_INPUT_VEL:
+            last_velocity[frame.node] = frame.signals["Input_Vel"]
+        elif frame.command is Command.SET_AXIS_STATE:
+            last_state[frame.node] = frame.signals["Axis_Requested_State"]
+    assert last_velocity == {n: 0.0 for n in range(4)}
+    assert last_state == {n: AxisState.IDLE for n in range(4)}
+    values = result.controller_values()
+    assert values["drive_lag"] == pytest.approx(sum(LAGS) / 4, rel=0.1)
+    assert values["ramp_rate"] == pytest.approx(min(RAMPS), rel=0.1)
+
+
+def test_write_keeps_every_other_line(tmp_path):
+    path = tmp_path / "circle.yaml"
+    original = (CONFIG / "circle.yaml").read_text()
+    path.write_text(original)
+    write_controller(path, {"drive_lag": 0.021, "dead_time": 0.004, "ramp_rate": 90.0})
+    lines = path.read_text().splitlines()
+    changed = [a for a, b in zip(original.splitlines(), lines, strict=True) if a != b]
+    assert changed == ["controller: {rate_hz: 100}"]
+    settings = config.load(path).controller
+    assert (settings.rate_hz, settings.drive_lag, settings.dead_time) == (100, 0.021, 0.004)
+    assert settings.ramp_rate == 90.0
+    block = tmp_path / "block.yaml"
+    data = yaml.safe_load(original)
+    data["controller"] = {"rate_hz": 50, "stale_periods": 4}
+    block.write_text(yaml.safe_dump(data, default_flow_style=False) + "# end\n")
+    write_controller(block, {"drive_lag": 0.03, "dead_time": 0.0, "ramp_rate": None})
+    settings = config.load(block).controller
+    assert (settings.rate_hz, settings.stale_periods, settings.drive_lag) == (50, 4, 0.03)
+    assert settings.ramp_rate is None and block.read_text().endswith("# end\n")
