@@ -27,9 +27,9 @@ test: lint typecheck
 	if [ $$status -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; \
 	exit $$status
 
-# The HIL run of the paper's Simulation 1 (lockstep, virtual bus); noise off: see README.
+# The HIL run of the paper's Simulation 1 with the paper's noise (lockstep, virtual bus).
 demo: $(STAMP)
-	$(BIN)/mecanum-hil run config/circle.yaml --out runs/demo --no-noise --operator-port 0
+	$(BIN)/mecanum-hil run config/circle.yaml --out runs/demo --operator-port 0
 	@echo "open runs/demo/figure.png; trace.csv, summary.json and can.log are beside it"
 
 bench: $(STAMP)
