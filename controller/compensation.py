@@ -83,8 +83,14 @@ class Compensation:
             model.send(t, command)
 
     def _at(self, t: float) -> tuple[Quad, Quad]:
-        """The model's (speeds, angles) at the recorded time nearest t."""
-        best = min(self._history, key=lambda entry: abs(entry[0] - t))
+        """The model's (speeds, angles) at the recorded time nearest t (newest first: a fresh
+        sample is the common case)."""
+        history = self._history
+        best = history[-1]
+        for entry in reversed(history):
+            if abs(entry[0] - t) > abs(best[0] - t):
+                break
+            best = entry
         return best[1], best[2]
 
     def predict(
@@ -98,8 +104,10 @@ class Compensation:
         shifts, offsets = [], []
         for i, model in enumerate(self.models):
             model_speeds, model_angles = self._at(sampled_at[i])
-            ahead = model.copy()
-            ahead.advance_to(end)
+            ahead = model
+            if end > model.t:
+                ahead = model.copy()
+                ahead.advance_to(end)
             offset = speeds[i] - model_speeds[i]
             shifts.append(ahead.angle - model_angles[i] + offset * (end - sampled_at[i]))
             self._ahead[i] = ahead.speed
