@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from controller.drive_model import DriveModel, DriveParams
+from mecanum.errors import SafetyError
 
 SETTLE = 0.5
 """Zero held before the first step and after the chirp [s]."""
@@ -80,17 +81,22 @@ def fit_drive(
     commands: Sequence[tuple[float, float]], samples: Sequence[tuple[float, float]]
 ) -> DriveEstimate:
     """Fit (lag, dead time, ramp) to the reported speeds ``samples`` (arrival time [s], rev/s)."""
+    if len(samples) < 10:
+        raise SafetyError(f"identify: {len(samples)} encoder samples, too few to fit")
     times = [t for t, _ in samples]
     measured = np.array([v for _, v in samples])
-    steepest = float(np.max(np.abs(np.diff(measured) / np.diff(times)))) if len(times) > 1 else 1.0
+    gaps = np.diff(times)
+    spaced = gaps > 0  # frames drained in the same period share an arrival time
+    steepest = float(np.max(np.abs(np.diff(measured)[spaced] / gaps[spaced]), initial=1.0))
 
     def residuals(p: np.ndarray) -> np.ndarray:
         params = DriveParams(math.exp(p[0]), p[1], math.exp(p[2]))
         return simulate(params, commands, times) - measured
 
-    start = np.array([math.log(0.03), 0.01, math.log(max(1.5 * steepest, 1.0))])
     lower = [math.log(1e-4), 0.0, math.log(0.1)]
     upper = [math.log(2.0), 0.5, math.log(10 * RAMP_NONE)]
+    ramp_start = min(max(1.5 * steepest, 1.0), RAMP_NONE)
+    start = np.array([math.log(0.03), 0.01, math.log(ramp_start)])
     best = least_squares(residuals, start, bounds=(lower, upper), x_scale=[0.5, 0.01, 0.5])
     ramp = math.exp(best.x[2])
     return DriveEstimate(

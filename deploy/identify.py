@@ -31,8 +31,10 @@ from mecanum.kinematics import WHEELS, Wheel
 from mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
 from mecanum.reception import pending_frames
 
-RATE_HZ = 500.0
-"""Command and sampling rate of the experiment [Hz]: arrival times are known to 2 ms."""
+RATE_HZ = 250.0
+"""Command and sampling rate of the experiment [Hz]: arrival times are known to 4 ms."""
+CONFIGURE_RETRY = 0.25
+"""Seconds after which the configuration is sent again to drives not yet armed."""
 CONFIRM_TIMEOUT = 1.0
 """How long the end waits for heartbeats that report IDLE [s]."""
 
@@ -75,6 +77,7 @@ class IdentifyNode:
         self.phase = Phase.STARTING
         self.phase_since: float | None = None
         self.excite_from = 0.0
+        self.configured_at = 0.0
         self.frames_rx = 0
         self.bad_frames: Counter[str] = Counter()
         self.stop_reason: str | None = None
@@ -88,18 +91,24 @@ class IdentifyNode:
         phase = self.phase
         if phase is Phase.STARTING:
             if all(r.heartbeat_at is not None for r in self.records.values()):
-                self._configure()
+                self._configure(list(self.records))
+                self.configured_at = t
                 self._enter(Phase.ARMING, t)
             elif t - self.phase_since > self.scenario.controller.startup_timeout:
                 missing = [str(n) for n, r in self.records.items() if r.heartbeat_at is None]
                 raise StartupError(f"no heartbeat from node ID(s) {', '.join(missing)}")
         elif phase is Phase.ARMING:
             self._send_all(0.0)
-            if all(self._armed(r) and r.encoder_at is not None for r in self.records.values()):
+            waiting = [n for n, r in self.records.items() if not self._armed(r)]
+            if not waiting and all(r.encoder_at is not None for r in self.records.values()):
                 self.excite_from = t
                 self._enter(Phase.EXCITING, t)
             elif t - self.phase_since > self.scenario.controller.startup_timeout:
-                raise StartupError("the drives did not enter CLOSED_LOOP_CONTROL")
+                states = ", ".join(f"{n} in state {self.records[n].state}" for n in waiting)
+                raise StartupError(f"node ID(s) {states} did not enter CLOSED_LOOP_CONTROL")
+            elif t - self.configured_at >= CONFIGURE_RETRY:
+                self._configure(waiting)  # a configuration frame may have been lost
+                self.configured_at = t
         elif phase is Phase.EXCITING:
             fault = self._fault(t)
             if fault is not None:
@@ -160,10 +169,10 @@ class IdentifyNode:
             record.state = AxisState.UNDEFINED  # only a heartbeat after the stop confirms IDLE
 
     # -- bus -------------------------------------------------------------------------------
-    def _configure(self) -> None:
+    def _configure(self, nodes: list[int]) -> None:
         drive = self.scenario.drive
         mode = InputMode.VEL_RAMP if drive.input_mode == "vel_ramp" else InputMode.PASSTHROUGH
-        for node in self.records:
+        for node in nodes:
             for command, signals in (
                 (Command.CLEAR_ERRORS, {"Identify": 0}),
                 (

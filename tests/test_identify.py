@@ -14,7 +14,7 @@ from tests.conftest import CONFIG, scenario_data
 
 LAGS = (0.015, 0.02, 0.025, 0.03)  # [s]
 RAMPS = (80.0, 100.0, 120.0, 150.0)  # [rev/s^2]
-DEAD_TIME = 0.02  # a 19 ms bus delay to the drives, released on the 2 ms lockstep grid
+DEAD_TIME = 0.02  # a 19 ms bus delay to the drives, released on the 4 ms lockstep grid
 
 
 def test_identify_recovers_each_drive_and_leaves_them_idle(tmp_path):
