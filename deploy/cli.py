@@ -23,7 +23,7 @@ EXIT_INTERRUPTED = 130
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from deploy.figures import save_paper_figure
+    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
     from deploy.metrics import TRACE_COLUMNS
     from deploy.outputs import FIGURE, RunDirectory
     from deploy.progress import progress_bar
@@ -42,6 +42,7 @@ def _simulate(args: argparse.Namespace) -> int:
         writer.close()
     title = f"{Path(args.config).stem}: {args.controller} law"
     save_paper_figure(TRACE_COLUMNS, result.trace, out.file(FIGURE), title)
+    save_noise_figure(TRACE_COLUMNS, result.trace, out.file(NOISE_FIGURE), title)
     telemetry = record_trace(
         out.file(RECORDING),
         scenario,
@@ -262,6 +263,39 @@ def _faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify(args: argparse.Namespace) -> int:
+    import can
+
+    from deploy.identify import format_estimates, identify, write_controller
+
+    scenario = config.load(args.config)
+    tap = None
+    bus_log = None
+    if args.out:
+        from deploy.buses import TappedBus
+        from deploy.buslog import CAN_LOG, BusLog
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        bus_log = BusLog(out / CAN_LOG)
+        log = bus_log
+
+        def tap(bus: can.BusABC) -> can.BusABC:
+            return TappedBus(bus, on_send=lambda m: log.record(m, rx=False), on_recv=log.record)
+
+    print(f"identify {Path(args.config).name}: robot on blocks, wheels free", file=sys.stderr)
+    try:
+        result = identify(scenario, args.interface, args.channel, tap)
+    finally:
+        if bus_log is not None:
+            bus_log.close()
+    print(format_estimates(result, scenario))
+    if args.write:
+        write_controller(Path(args.write), result.controller_values())
+        print(f"wrote the controller values into {args.write}")
+    return 0 if result.confirmed_idle else 1
+
+
 def _write_json(path: str | None, data: object) -> None:
     """The --json file of a command, when one was asked for."""
     if path:
@@ -317,7 +351,7 @@ def _schema(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from deploy.figures import save_paper_figure
+    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
     from deploy.outputs import FIGURE, TRACE, read_trace
 
     directory = Path(args.dir)
@@ -327,6 +361,9 @@ def _plot(args: argparse.Namespace) -> int:
     columns, rows = read_trace(trace_path)
     path = save_paper_figure(columns, rows, directory / FIGURE, directory.name)
     print(f"wrote {path}")
+    noise_path = save_noise_figure(columns, rows, directory / NOISE_FIGURE, directory.name)
+    if noise_path is not None:
+        print(f"wrote {noise_path}")
     return 0
 
 
@@ -427,6 +464,17 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
     faults.add_argument("--json", help="also write the rows to this file")
     faults.set_defaults(handler=_faults)
+
+    identify_parser = commands.add_parser(
+        "identify",
+        parents=[node_options],
+        help="measure the drives' lag, dead time and ramp (robot on blocks)",
+    )
+    identify_parser.add_argument(
+        "--write", metavar="FILE", help="set the controller values in FILE"
+    )
+    identify_parser.add_argument("--out", help="directory for can.log")
+    identify_parser.set_defaults(handler=_identify)
 
     bench = commands.add_parser("bench", help="measure the stack's speed figures")
     bench.add_argument("--config", default=str(DEFAULT_BENCH_CONFIG), help="scenario to measure")

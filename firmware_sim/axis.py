@@ -63,7 +63,9 @@ class Axis:
         self.states = StateMachine(drive.calibration_time, drive.homing_time, drive.calibrated)
         self.control = Controller(self.saved.copy())
         self.velocity = 0.0
-        self.position = 0.0
+        self.position = 0.5 / params.counts_per_rev
+        """[rev]; a wheel at rest sits inside a count, not on its edge: starting on an edge would
+        bias every later (truncated) estimate by half a count against the first one."""
         self.torque = 0.0
         """The torque the motor made over the last step [Nm]."""
         self.mean_velocity = 0.0
@@ -81,6 +83,14 @@ class Axis:
         self._lag_dt = -1.0
         self._lag = 0.0
         self._time_constant = params.time_constant
+        self.update_mode()
+
+    def configure(self, time_constant: float, vel_ramp_rate: float) -> None:
+        """Give the drive another velocity lag [s] and VEL_RAMP rate [rev/s^2], as if saved in
+        its configuration (a drive set up differently from the scenario's ``drive``)."""
+        for settings in (self.saved, self.control.settings):
+            settings.vel_gain = self.inertia_rev / time_constant
+            settings.vel_ramp_rate = vel_ramp_rate
         self.update_mode()
 
     # -- what the rest of the simulator reads -------------------------------------------

@@ -1,7 +1,9 @@
 """The robot's true pose from the actual wheel speeds: the plant the drives move.
 
-pose' = R(theta) FK(wheels) (eq. 4w), integrated with the heading at mid-step. The true pose is
-recorded for the trace and never sent to the controller.
+pose' = R(theta) FK(wheels) (eq. 4w), integrated with the heading at mid-step and the mean of
+the wheel speeds at the ends of the step, as the axes integrate their angles: the pose stays the
+one the encoder angles imply. The true pose is recorded for the trace and never sent to the
+controller.
 """
 
 from __future__ import annotations
@@ -15,12 +17,20 @@ class Plant:
     def __init__(self, geometry: Geometry, pose: tuple[float, float, float]) -> None:
         self.geometry = geometry
         self.x, self.y, self.theta = pose
+        self._last = (0.0, 0.0, 0.0, 0.0)
 
     def advance(self, wheels: tuple[float, float, float, float], dt: float) -> None:
-        """Move by the twist of ``wheels`` [rad/s] over dt [s]."""
-        fl, fr, rr, rl = wheels
+        """Move by the twist of ``wheels`` [rad/s] (their speeds at the end of the step) over dt
+        [s]: the wheels turn by their mean speed over the step, as the axes integrate them."""
+        (a, b, c, d), self._last = self._last, wheels
+        h = 0.5 * dt
         self.x, self.y, self.theta = advance_pose(
-            self.geometry, (self.x, self.y, self.theta), fl * dt, fr * dt, rr * dt, rl * dt
+            self.geometry,
+            (self.x, self.y, self.theta),
+            (a + wheels[0]) * h,
+            (b + wheels[1]) * h,
+            (c + wheels[2]) * h,
+            (d + wheels[3]) * h,
         )
 
     @property
