@@ -230,6 +230,73 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from deploy import campaign
+    from deploy.progress import progress_bar
+    from deploy.sweep import connect, run_plan
+    from mecanum import sweep
+
+    plan = sweep.load(args.sweep)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in (campaign.RESULTS, campaign.CAMPAIGN, campaign.FIGURE):
+        (out / name).unlink(missing_ok=True)  # a previous campaign's outputs would mislead
+    runs = out / campaign.RUNS if args.keep_runs else None
+    total = len(plan.combinations)
+    started = time.perf_counter()
+    with connect(args.workers, args.scheduler, args.dashboard) as cluster:
+        print(
+            f"{total} runs ({plan.runner}) on {cluster.workers} worker(s) at {cluster.scheduler}",
+            file=sys.stderr,
+        )
+        if cluster.dashboard:
+            print(f"dashboard at {cluster.dashboard}", file=sys.stderr)
+        with progress_bar(total, f"sweep {Path(args.sweep).name}", unit="runs") as update:
+            finished: list[object] = []
+
+            def advance(row: object) -> None:
+                finished.append(row)
+                update(len(finished))
+
+            outcome = run_plan(cluster, plan, runs, advance)
+    rows = outcome.rows
+    campaign.write_results(out / campaign.RESULTS, plan, rows)
+    failures = sum(1 for row in rows.values() if row["error"])
+    stopped = sum(1 for row in rows.values() if (row["summary"] or {}).get("stop_reason"))
+    figure = campaign.save_figure(out / campaign.FIGURE, plan, rows, Path(args.sweep).stem)
+    campaign.write_campaign(
+        out / campaign.CAMPAIGN,
+        {
+            "sweep": str(args.sweep),
+            "scenario": str(plan.scenario_path),
+            "runner": plan.runner,
+            "vary": list(plan.keys),
+            "runs": total,
+            "finished": len(rows),
+            "failures": failures,
+            "stopped": stopped,
+            "retries": outcome.retries,
+            "interrupted": outcome.interrupted,
+            "wall_time": time.perf_counter() - started,
+            "run_wall_time": outcome.wall_time,
+            "workers": cluster.workers,
+            "scheduler": "local" if cluster.local else cluster.scheduler,
+            "figure": campaign.FIGURE if figure is None else None,
+        },
+    )
+    print(
+        f"{len(rows)}/{total} runs in {outcome.wall_time:.1f} s: {failures} failed, "
+        f"{stopped} stopped, {outcome.retries} retried"
+    )
+    print(f"outputs in {out}/: results.csv sweep.json" + (" figure.png" if figure is None else ""))
+    if figure is not None:
+        print(f"no figure: {figure}")
+    if outcome.interrupted:
+        print("mecanum-hil: interrupted: the finished rows are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0 if failures == 0 else 1
+
+
 def _check(args: argparse.Namespace) -> int:
     scenario = config.load(args.config)
     resolved = scenario.model_dump(mode="json")
@@ -362,6 +429,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="SCHED_FIFO priority of the real-time runs",
     )
     bench.set_defaults(handler=_bench)
+
+    sweep = commands.add_parser("sweep", help="a campaign of runs over a grid, on Dask")
+    sweep.add_argument("sweep", help="sweep YAML file")
+    sweep.add_argument("--out", required=True, help="output directory")
+    sweep.add_argument(
+        "--workers", type=int, help="worker processes of the local cluster (default: cores)"
+    )
+    sweep.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    sweep.add_argument("--keep-runs", action="store_true", help="keep each run's directory")
+    sweep.add_argument(
+        "--dashboard", action="store_true", help="serve Dask's dashboard on 127.0.0.1"
+    )
+    sweep.set_defaults(handler=_sweep)
 
     check = commands.add_parser("check", help="validate a scenario and print it resolved")
     check.add_argument("config")

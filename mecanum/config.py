@@ -481,6 +481,11 @@ def validate(data: Any, source: str = "config") -> Scenario:
 def load(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
+    return validate(read_yaml(path), path.name)
+
+
+def read_yaml(path: Path) -> Any:
+    """The parsed YAML of a file (duplicate keys refused), or a one-line ConfigError."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
@@ -493,4 +498,4 @@ def load(path: str | Path) -> Scenario:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark else ""
         raise ConfigError(f"{path.name}: not valid YAML{where}") from None
-    return validate(data, path.name)
+    return data

@@ -42,3 +42,7 @@ class StartupError(SafetyError):
 
 class InvalidSigmaError(MecanumHilError, ValueError):
     """sigma must be exactly 0 or 1: for 0 < sigma < 1, A_sigma is singular at some v1."""
+
+
+class CampaignError(MecanumHilError):
+    """A campaign cannot start: its cluster is unreachable or its options contradict."""

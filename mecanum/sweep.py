@@ -1,0 +1,242 @@
+"""The sweep file schema, its grid of combinations, and their validation.
+
+A sweep file names a scenario, a runner and the keys to vary; the grid is the product of the
+values of every key, in the file's key order (the last key varies fastest). Each combination is
+the scenario with its values set and is validated by the scenario schema before anything runs.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal, get_args
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+
+from mecanum import config
+from mecanum.config import Real, Section, StrictInt, _field
+from mecanum.errors import ConfigError
+
+MAX_COMBINATIONS = 100_000
+"""A larger grid is refused: it is almost always a typo in a range."""
+
+KEY_PATTERN = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)*$")
+
+Scalar = bool | int | float | str | None
+Value = Scalar | list[Scalar]
+"""A value a varied key takes: a YAML scalar, or a list of them (a pair of gains)."""
+
+
+class IntegerRange(Section):
+    """`{range: [a, b]}`: the integers a, a+1, ..., b-1 (b excluded, as Python's range)."""
+
+    range: tuple[StrictInt, StrictInt] | tuple[StrictInt, StrictInt, StrictInt] = _field(
+        description="[start, stop] or [start, stop, step]: start included, stop excluded; "
+        "step (default 1) must not be 0."
+    )
+
+    @field_validator("range")
+    @classmethod
+    def _not_empty(cls, value: tuple[int, ...]) -> tuple[int, ...]:
+        step = value[2] if len(value) == 3 else 1
+        if step == 0:
+            raise ValueError("step must not be 0")
+        if not range(value[0], value[1], step):
+            raise ValueError(f"range {list(value)} is empty (stop is excluded)")
+        return value
+
+    def values(self) -> list[Value]:
+        return list(range(*self.range))
+
+
+class Linspace(Section):
+    """`{linspace: [a, b, n]}`: n evenly spaced numbers from a to b, both included."""
+
+    linspace: tuple[Real, Real, Annotated[StrictInt, Field(ge=2, le=MAX_COMBINATIONS)]] = _field(
+        description="[first, last, count], count >= 2; first and last are both included."
+    )
+
+    def values(self) -> list[Value]:
+        first, last, count = self.linspace
+        return [float(v) for v in np.linspace(first, last, count)]
+
+
+Values = (
+    Annotated[list[Value], Field(min_length=1, max_length=MAX_COMBINATIONS)]
+    | IntegerRange
+    | Linspace
+)
+
+
+class Sweep(Section):
+    """A campaign: one scenario, one runner, the product of the varied keys' values."""
+
+    scenario: str = _field(
+        description="The scenario file, relative to the sweep file.", min_length=1
+    )
+    runner: Literal["simulate", "run"] = _field(
+        description="simulate: the offline closed loop (scipy); run: the lockstep HIL run over "
+        "a virtual CAN bus (firmware simulator, faults)."
+    )
+    vary: dict[str, Values] = _field(
+        description="Dotted scenario key (`gains.orientation`, `noise.seed`, "
+        "`faults.drop_rate`) -> a list of values, `{range: [a, b]}` or `{linspace: [a, b, n]}`.",
+        min_length=1,
+    )
+    controller: Literal["unified", "naive"] = _field(
+        "unified", "The law of the simulate runner (naive: the paper's baseline)."
+    )
+    noise: bool = _field(True, "false: every run ignores the scenario's noise (as --no-noise).")
+
+    @field_validator("vary")
+    @classmethod
+    def _keys(cls, vary: dict[str, Any]) -> dict[str, Any]:
+        for key in vary:
+            if not KEY_PATTERN.match(key):
+                raise ValueError(f"{key!r} is not a dotted key (section.key)")
+            if not _in_schema(config.Scenario, key.split(".")):
+                raise ValueError(f"{key}: no such key in the scenario schema")
+        return vary
+
+    @model_validator(mode="after")
+    def _size(self) -> Sweep:
+        if self.controller == "naive" and self.runner != "simulate":
+            raise ValueError("controller naive exists only with runner simulate")
+        if math.prod(len(values_of(v)) for v in self.vary.values()) > MAX_COMBINATIONS:
+            raise ValueError(f"the grid has more than {MAX_COMBINATIONS} combinations")
+        return self
+
+
+def values_of(spec: list[Value] | IntegerRange | Linspace) -> list[Value]:
+    return spec.values() if isinstance(spec, (IntegerRange, Linspace)) else list(spec)
+
+
+def _sections(annotation: Any) -> list[type[BaseModel]]:
+    """The sections a field may hold (several for a tagged union, none for a plain value)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [model for arg in get_args(annotation) for model in _sections(arg)]
+
+
+def _in_schema(model: type[BaseModel], parts: list[str]) -> bool:
+    info = model.model_fields.get(parts[0])
+    if info is None:
+        return False
+    if len(parts) == 1:
+        return True
+    return any(_in_schema(section, parts[1:]) for section in _sections(info.annotation))
+
+
+def is_seed(key: str) -> bool:
+    """Seeds are repetitions, not a parameter: the figures show the spread over them."""
+    return key.rsplit(".", 1)[-1] == "seed"
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One run of the grid: its index, the varied values, and the resolved scenario (plain)."""
+
+    index: int
+    values: dict[str, Value]
+    scenario: dict[str, Any]
+
+    def label(self) -> str:
+        return ", ".join(f"{key}={value!r}" for key, value in self.values.items())
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated campaign, ready to run."""
+
+    source: str
+    scenario_path: Path
+    runner: str
+    controller: str
+    noise: bool
+    keys: tuple[str, ...]
+    combinations: tuple[Combination, ...]
+
+
+def set_key(data: dict[str, Any], key: str, value: Value) -> None:
+    """Set a dotted key in parsed scenario data, creating an absent section."""
+    node = data
+    parts = key.split(".")
+    for depth, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"{'.'.join(parts[: depth + 1])} is not a section")
+        node = child
+    node[parts[-1]] = copy.deepcopy(value)
+
+
+def plan(sweep: Sweep, scenario_path: Path, base: dict[str, Any], source: str) -> Plan:
+    """Every combination of the grid, each validated; the first bad one raises ConfigError."""
+    keys = tuple(sweep.vary)
+    combinations = []
+    grid = itertools.product(*(values_of(sweep.vary[key]) for key in keys))
+    for index, values in enumerate(grid):
+        data = copy.deepcopy(base)
+        combination = dict(zip(keys, values, strict=True))
+        label = ", ".join(f"{key}={value!r}" for key, value in combination.items())
+        try:
+            for key, value in combination.items():
+                set_key(data, key, value)
+            scenario = config.validate(data, scenario_path.name)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: combination {index} ({label}): {exc}") from None
+        resolved = scenario.model_dump(mode="json")
+        combinations.append(Combination(index, combination, resolved))
+    return Plan(
+        source, scenario_path, sweep.runner, sweep.controller, sweep.noise, keys, tuple(combinations)
+    )
+
+
+def validate(data: Any, source: str = "sweep") -> Sweep:
+    """Validate parsed YAML into a :class:`Sweep`, or raise a one-line ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of keys at the top level")
+    try:
+        return Sweep.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ConfigError(f"{source}: {_describe(errors[0])}{more}") from None
+
+
+def _describe(error: Any) -> str:
+    loc = [str(part) for part in error["loc"]]
+    # A union of value forms reports each alternative; the key of vary is what the reader needs.
+    if loc[:1] == ["vary"] and len(loc) > 2:
+        loc = loc[:2]
+    path = ".".join(loc) if loc else "(top level)"
+    if loc[:1] == ["vary"] and len(loc) == 2:
+        path = f"vary: {loc[1]}"
+    message = error["msg"].removeprefix("Value error, ")
+    if error["type"] == "missing":
+        return f"{path}: required key is missing"
+    if error["type"] == "extra_forbidden":
+        return f"{path}: unknown key"
+    if loc[:1] == ["vary"] and len(loc) == 2 and not isinstance(error["input"], dict | list):
+        return f"{path} = {error['input']!r}: expected a list, {{range: [a, b]}} or {{linspace: ...}}"
+    if isinstance(error["input"], dict):  # a check across keys: the message names them
+        return f"{path}: {message}" if loc else message
+    return f"{path} = {error['input']!r}: {message}"
+
+
+def load(path: str | Path) -> Plan:
+    """Read a sweep file and its scenario, and validate every combination."""
+    path = Path(path)
+    sweep = validate(config.read_yaml(path), path.name)
+    scenario_path = (path.parent / sweep.scenario).resolve()
+    base = config.read_yaml(scenario_path)
+    if not isinstance(base, dict):
+        raise ConfigError(f"{scenario_path.name}: expected a mapping of keys at the top level")
+    return plan(sweep, scenario_path, base, path.name)
