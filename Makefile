@@ -35,9 +35,10 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/mecanum-hil bench
 
-# Regenerate the README's scenario file reference from the schema.
+# Regenerate the README's scenario and sweep file references from the schemas.
 reference: $(STAMP)
 	$(BIN)/python -c "import pathlib, re; from mecanum.reference import markdown_reference as m; p = pathlib.Path('README.md'); t = p.read_text(); b, e = '<!-- reference:begin -->\n', '<!-- reference:end -->'; p.write_text(t[: t.index(b) + len(b)] + m() + t[t.index(e) :])"
+	$(BIN)/python -c "import pathlib; from mecanum.reference import SWEEP_SECTIONS as s, markdown_reference as m; p = pathlib.Path('README.md'); t = p.read_text(); b, e = '<!-- sweep-reference:begin -->\n', '<!-- sweep-reference:end -->'; p.write_text(t[: t.index(b) + len(b)] + m(s) + t[t.index(e) :])"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

@@ -1,8 +1,8 @@
 """``mecanum-hil bench``: every speed figure of the stack, measured in one process.
 
 Figures: control-law step (closed form, generic compiled, and a plain numpy reference), the
-controller node's whole period, the lockstep real-time factor, real-time jitter, and the bus
-budget. ``--quick`` is a reduced run for CI smoke use.
+controller node's whole period, the lockstep real-time factor, real-time jitter, the bus
+budget, and the scaling of campaigns on a local Dask cluster. ``--quick`` is a reduced run for CI smoke use.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -248,8 +249,63 @@ def run_bench(
     results["node_period_us"]["fraction_of_bus_time"] = (
         results["node_period_us"]["median"] / bus_time_us
     )
+    say("sweep")
+    results["sweep"] = bench_sweep(scenario, quick)
     results["machine_after"] = machine_load()
     return results
+
+
+def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, Any]:
+    """``runs`` offline runs over noise seeds on a fresh local cluster of ``workers``."""
+    from deploy.sweep import connect, run_plan
+    from mecanum import sweep
+
+    base = scenario.model_dump(mode="json")
+    if base.get("noise") is None:
+        base["noise"] = {"q": 0.0, "k": 1.0}
+    spec = sweep.Sweep.model_validate(
+        {"scenario": "bench", "runner": "simulate", "vary": {"noise.seed": {"range": [1, runs + 1]}}}
+    )
+    plan = sweep.plan(spec, Path("bench.yaml"), base, "bench")
+    load = os.getloadavg()[0]
+    with connect(workers) as cluster:
+        outcome = run_plan(cluster, plan)
+    task_times = [row["wall_time"] for row in outcome.rows.values()]
+    run = float(np.mean(task_times))
+    # What the campaign took beyond its runs' own time, per run: submission, scheduling,
+    # transfer of the scenario and the summary, collection.
+    overhead = (outcome.wall_time * workers - sum(task_times)) / runs
+    return {
+        "runs": runs,
+        "workers": workers,
+        "wall_time_s": outcome.wall_time,
+        "run_s": run,
+        "overhead_per_run_s": overhead,
+        "overhead_fraction": overhead / run,
+        "failures": sum(1 for row in outcome.rows.values() if row["error"]),
+        "loadavg_1m": load,
+    }
+
+
+def bench_sweep(scenario: config.Scenario, quick: bool) -> dict[str, Any]:
+    """Campaign scaling, 2 workers against 1, and Dask's cost per run (cluster start excluded).
+
+    --quick: 4 runs of 5 s on 2 workers only (the overhead, no scaling figure).
+    """
+    if quick:
+        short = scenario.model_dump(mode="python")
+        short["duration"] = 5.0
+        short["settle_time"] = min(scenario.settle_time, 2.5)
+        short["sigma"]["switches"] = [s for s in short["sigma"]["switches"] if s[0] <= 5.0]
+        two = _campaign(config.Scenario.model_validate(short), 4, 2)
+        return {"one_worker": None, "two_workers": two, "speedup": None}
+    one = _campaign(scenario, 16, 1)
+    two = _campaign(scenario, 16, 2)
+    return {
+        "one_worker": one,
+        "two_workers": two,
+        "speedup": one["wall_time_s"] / two["wall_time_s"],
+    }
 
 
 def format_table(results: dict[str, Any]) -> str:
@@ -283,6 +339,18 @@ def format_table(results: dict[str, Any]) -> str:
             f"{rate} Hz {100 * f:5.1f} %" for rate, f in bus[key].items() if rate != "max_rate_hz"
         )
         lines.append(f"  {key:>5}: {fractions}  ceiling {bus[key]['max_rate_hz']:.0f} Hz")
+    campaign = results["sweep"]
+    lines.append("sweep (offline runs over seeds; overhead: Dask's cost per run)")
+    for name in ("one_worker", "two_workers"):
+        c = campaign[name]
+        if c is not None:
+            lines.append(
+                f"  {c['workers']} worker(s): {c['runs']} runs in {c['wall_time_s']:.1f} s, "
+                f"run {c['run_s']:.2f} s, overhead {1000 * c['overhead_per_run_s']:.1f} ms "
+                f"({100 * c['overhead_fraction']:.1f} %), load {c['loadavg_1m']:.2f}"
+            )
+    if campaign["speedup"] is not None:
+        lines.append(f"  2 workers / 1: {campaign['speedup']:.2f}x")
     m0, m1 = results["machine_before"], results["machine_after"]
     load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
     lines.append(f"machine: {m0['cpus']} CPUs, {load}")

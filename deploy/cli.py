@@ -217,7 +217,7 @@ def _bench(args: argparse.Namespace) -> int:
     from deploy.progress import progress_bar
 
     scenario = config.load(args.config)
-    with progress_bar(4, "bench", unit="stages") as update:
+    with progress_bar(5, "bench", unit="stages") as update:
         done = {"stages": 0}
 
         def stage(text: str) -> None:
@@ -313,12 +313,14 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _schema(args: argparse.Namespace) -> int:
-    from mecanum.reference import markdown_reference
+    from mecanum import sweep
+    from mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference
 
     if args.markdown:
-        print(markdown_reference(), end="")
+        print(markdown_reference(SWEEP_SECTIONS if args.sweep else SECTIONS), end="")
     else:
-        print(json.dumps(config.Scenario.model_json_schema(), indent=2))
+        model = sweep.Sweep if args.sweep else config.Scenario
+        print(json.dumps(model.model_json_schema(), indent=2))
     return 0
 
 
@@ -452,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     schema.add_argument(
         "--markdown", action="store_true", help="the README's key reference instead"
     )
+    schema.add_argument("--sweep", action="store_true", help="of sweep files instead")
     schema.set_defaults(handler=_schema)
 
     plot = commands.add_parser("plot", help="redraw figure.png from a run's trace.csv")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -116,14 +117,20 @@ def connect(
             import bokeh  # noqa: F401
         except ImportError:
             raise CampaignError("--dashboard needs bokeh: pip install 'bokeh>=3.1'") from None
-    cluster = LocalCluster(
-        n_workers=count,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0" if dashboard else None,
-        silence_logs=logging.ERROR,
-    )
+    # Ctrl-C at a terminal reaches the whole process group: the workers are started ignoring it,
+    # so that only this process reacts (it cancels the campaign and closes them in order).
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(
+            n_workers=count,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0" if dashboard else None,
+            silence_logs=logging.ERROR,
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
     try:
         client = Client(cluster)
         try:

@@ -7,7 +7,7 @@ from typing import Any, get_args, get_origin
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from mecanum import config
+from mecanum import config, sweep
 
 SECTIONS = (
     ("", config.Scenario),
@@ -30,6 +30,13 @@ SECTIONS = (
     ("operator", config.Operator),
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
+)
+
+
+SWEEP_SECTIONS = (
+    ("", sweep.Sweep),
+    ("vary values: range", sweep.IntegerRange),
+    ("vary values: linspace", sweep.Linspace),
 )
 
 
@@ -72,10 +79,10 @@ def _type_name(annotation: Any) -> str:
     return f"{name}[{', '.join(_type_name(a) for a in args)}]"
 
 
-def markdown_reference() -> str:
+def markdown_reference(sections: tuple[tuple[str, type[BaseModel]], ...] = SECTIONS) -> str:
     """One table per section: key, type, default, bounds, meaning."""
     lines: list[str] = []
-    for title, model in SECTIONS:
+    for title, model in sections:
         lines.append(
             f"**{title or 'top level'}** ({(model.__doc__ or '').strip().splitlines()[0]})"
         )

@@ -28,6 +28,12 @@ MAX_COMBINATIONS = 100_000
 
 KEY_PATTERN = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)*$")
 
+FORM_HINTS = {
+    "range": "[start, stop] or [start, stop, step] (integers)",
+    "linspace": "[first, last, count] (count an integer >= 2)",
+}
+VALUE_HINT = "a value is a number, a string, true/false, null, or a list of those"
+
 Scalar = bool | int | float | str | None
 Value = Scalar | list[Scalar]
 """A value a varied key takes: a YAML scalar, or a list of them (a pair of gains)."""
@@ -93,6 +99,34 @@ class Sweep(Section):
         "unified", "The law of the simulate runner (naive: the paper's baseline)."
     )
     noise: bool = _field(True, "false: every run ignores the scenario's noise (as --no-noise).")
+
+    @field_validator("vary", mode="before")
+    @classmethod
+    def _forms(cls, vary: Any) -> Any:
+        """Each value in the form its shape names, so an error names that form's problem."""
+        if not isinstance(vary, dict):
+            return vary
+        forms: dict[str, type[Section]] = {"range": IntegerRange, "linspace": Linspace}
+        parsed: dict[Any, Any] = {}
+        for key, spec in vary.items():
+            if isinstance(spec, dict) and len(spec) == 1 and next(iter(spec)) in forms:
+                form = next(iter(spec))
+                try:
+                    parsed[key] = forms[form].model_validate(spec)
+                except ValidationError as exc:
+                    error = exc.errors()[0]
+                    text = error["msg"].removeprefix("Value error, ")
+                    if error["type"] != "value_error":
+                        text = f"{text}; expected {FORM_HINTS[form]}"
+                    raise ValueError(f"{key}: {form} = {spec[form]!r}: {text}") from None
+            elif isinstance(spec, list):
+                parsed[key] = spec
+            else:
+                raise ValueError(
+                    f"{key} = {spec!r}: expected a list of values, {{range: [a, b]}} or "
+                    "{linspace: [a, b, n]}"
+                )
+        return parsed
 
     @field_validator("vary")
     @classmethod
@@ -213,9 +247,8 @@ def validate(data: Any, source: str = "sweep") -> Sweep:
 
 def _describe(error: Any) -> str:
     loc = [str(part) for part in error["loc"]]
-    # A union of value forms reports each alternative; the key of vary is what the reader needs.
-    if loc[:1] == ["vary"] and len(loc) > 2:
-        loc = loc[:2]
+    if loc[:1] == ["vary"] and len(loc) > 2:  # inside a list of values
+        return f"vary: {loc[1]} = {error['input']!r}: {VALUE_HINT}"
     path = ".".join(loc) if loc else "(top level)"
     if loc[:1] == ["vary"] and len(loc) == 2:
         path = f"vary: {loc[1]}"
@@ -224,8 +257,6 @@ def _describe(error: Any) -> str:
         return f"{path}: required key is missing"
     if error["type"] == "extra_forbidden":
         return f"{path}: unknown key"
-    if loc[:1] == ["vary"] and len(loc) == 2 and not isinstance(error["input"], dict | list):
-        return f"{path} = {error['input']!r}: expected a list, {{range: [a, b]}} or {{linspace: ...}}"
     if isinstance(error["input"], dict):  # a check across keys: the message names them
         return f"{path}: {message}" if loc else message
     return f"{path} = {error['input']!r}: {message}"

@@ -25,5 +25,8 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
     bus = results["bus_load"]
     assert bus["frames_per_period"] == 8 and bus["bits_per_period"] == 8 * 135
     assert 900 < bus["1000k"]["max_rate_hz"] < 930
+    campaign = results["sweep"]["two_workers"]
+    assert campaign["runs"] == 4 and campaign["workers"] == 2 and campaign["failures"] == 0
+    assert campaign["run_s"] > 0 and results["sweep"]["speedup"] is None
     table = capsys.readouterr().out
     assert "control_step_us" in table and "lockstep_realtime_factor" in table
