@@ -2,7 +2,8 @@
 
 Figures: control-law step (closed form, generic compiled, and a plain numpy reference), the
 controller node's whole period, the lockstep real-time factor, real-time jitter, the bus
-budget, and the scaling of campaigns on a local Dask cluster. ``--quick`` is a reduced run for CI smoke use.
+budget, and the scaling of campaigns on a local Dask cluster. ``--quick`` is a reduced run for
+CI smoke use.
 """
 
 from __future__ import annotations
@@ -263,9 +264,8 @@ def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, A
     base = scenario.model_dump(mode="json")
     if base.get("noise") is None:
         base["noise"] = {"q": 0.0, "k": 1.0}
-    spec = sweep.Sweep.model_validate(
-        {"scenario": "bench", "runner": "simulate", "vary": {"noise.seed": {"range": [1, runs + 1]}}}
-    )
+    seeds = {"noise.seed": {"range": [1, runs + 1]}}
+    spec = sweep.Sweep.model_validate({"scenario": "bench", "runner": "simulate", "vary": seeds})
     plan = sweep.plan(spec, Path("bench.yaml"), base, "bench")
     load = os.getloadavg()[0]
     with connect(workers) as cluster:

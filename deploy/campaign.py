@@ -115,9 +115,7 @@ def _label(value: Any) -> str:
     return f"{value:g}" if isinstance(value, float) else json.dumps(value)
 
 
-def save_figure(
-    path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: str
-) -> str | None:
+def save_figure(path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: str) -> str | None:
     """The campaign's figure; returns why none was drawn, or None when it was."""
     import matplotlib
 

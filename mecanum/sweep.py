@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from mecanum import config
@@ -228,9 +227,8 @@ def plan(sweep: Sweep, scenario_path: Path, base: dict[str, Any], source: str) -
             raise ConfigError(f"{source}: combination {index} ({label}): {exc}") from None
         resolved = scenario.model_dump(mode="json")
         combinations.append(Combination(index, combination, resolved))
-    return Plan(
-        source, scenario_path, sweep.runner, sweep.controller, sweep.noise, keys, tuple(combinations)
-    )
+    runner, controller, noise = sweep.runner, sweep.controller, sweep.noise
+    return Plan(source, scenario_path, runner, controller, noise, keys, tuple(combinations))
 
 
 def validate(data: Any, source: str = "sweep") -> Sweep:
