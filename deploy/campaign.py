@@ -37,7 +37,10 @@ PLOTTED = (
     ("energy", "energy [J]"),
     ("clipped_commands", "clipped commands"),
     ("measured_energy", "measured energy [J]"),
+    ("stopped", "fraction of runs stopped or failed"),
 )
+SIGNIFICANT = 10
+"""Digits a figure is drawn with: differences below are the integrator's, not the campaign's."""
 
 
 def columns(plan: Plan) -> list[str]:
@@ -98,9 +101,10 @@ def _number(value: Any) -> float:
     if value is None or isinstance(value, bool):
         return math.nan
     try:
-        return float(value)
+        number = float(value)
     except (TypeError, ValueError):
         return math.nan
+    return float(f"{number:.{SIGNIFICANT}g}")
 
 
 def _axis(values: Sequence[Any]) -> tuple[list[Any], bool]:
@@ -125,6 +129,11 @@ def save_figure(path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: 
     table = [table_row(plan, rows[i]) for i in sorted(rows)]
     if not table:
         return "no finished runs"
+    for row in table:
+        row["stopped"] = 1.0 if row["stop_reason"] or row["error"] else 0.0
+    # A stopped run's figures cover only its start: they are left out of the figures' panels.
+    completed = [row for row in table if not row["stopped"]]
+    stopped = len(table) - len(completed)
     params = [key for key in plan.keys if not is_seed(key)]
     seeds = [key for key in plan.keys if is_seed(key)]
     if len(params) > 2:
@@ -132,7 +141,8 @@ def save_figure(path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: 
     shown = [
         (name, text)
         for name, text in PLOTTED
-        if any(not math.isnan(_number(r[name])) for r in table)
+        if (name == "stopped" and stopped)
+        or any(not math.isnan(_number(r[name])) for r in completed)
     ]
     if not shown:
         return "no run produced figures"
@@ -140,14 +150,16 @@ def save_figure(path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: 
     lines = math.ceil(len(shown) / cols)
     figure, grid = plt.subplots(lines, cols, figsize=(4.2 * cols, 3.3 * lines), squeeze=False)
     spread = f"spread over {', '.join(seeds)}" if seeds else "no seeds varied"
-    figure.suptitle(f"{title} ({len(table)} runs; {spread})")
+    left_out = f", {stopped} stopped or failed (only in the last panel)" if stopped else ""
+    figure.suptitle(f"{title} ({len(table)} runs{left_out}; {spread})")
     for axes, (name, text) in zip(grid.flat, shown, strict=False):
+        data = table if name == "stopped" else completed
         if not params:
-            _strip(axes, table, name, seeds)
+            _strip(axes, data, name, seeds)
         elif len(params) == 1:
-            _against(axes, table, name, params[0])
+            _against(axes, data, name, params[0])
         else:
-            _heat_map(figure, axes, table, name, params[0], params[1])
+            _heat_map(figure, axes, data, name, params[0], params[1])
         axes.set_title(text, fontsize=9)
     for axes in list(grid.flat)[len(shown) :]:
         axes.set_visible(False)
@@ -160,14 +172,16 @@ def save_figure(path: Path, plan: Plan, rows: dict[int, dict[str, Any]], title: 
 def _strip(axes: Any, table: list[dict[str, Any]], name: str, seeds: list[str]) -> None:
     """Only seeds varied: each run a point, with the mean and one standard deviation."""
     values = np.array([_number(r[name]) for r in table])
-    axes.plot(np.arange(len(values)), values, "o", markersize=3)
+    # One seed key: each run at its seed; several: at its place in the grid.
+    x = [_number(r[seeds[0]]) for r in table] if len(seeds) == 1 else range(len(values))
+    axes.plot(x, values, "o", markersize=3)
     finite = values[np.isfinite(values)]
     if finite.size:
         mean, std = float(finite.mean()), float(finite.std())
         axes.axhline(mean, color="C1", label=f"mean {mean:.3g}, std {std:.2g}")
         axes.axhspan(mean - std, mean + std, color="C1", alpha=0.15)
         axes.legend(fontsize=7)
-    axes.set_xlabel("run (" + ", ".join(seeds) + ")" if seeds else "run")
+    axes.set_xlabel(seeds[0] if len(seeds) == 1 else "run")
 
 
 def _groups(
@@ -212,7 +226,7 @@ def _heat_map(
             if values:
                 cells[i, j] = float(np.mean(values))
     image = axes.imshow(cells, origin="lower", aspect="auto", cmap="viridis")
-    figure.colorbar(image, ax=axes)
+    figure.colorbar(image, ax=axes, format="%.4g")  # no offset text over the title
     axes.set_xticks(range(len(xs)), [_label(x) for x in xs], fontsize=7)
     axes.set_yticks(range(len(ys)), [_label(y) for y in ys], fontsize=7)
     axes.set_xlabel(key_x)

@@ -128,6 +128,8 @@ def connect(
             host="127.0.0.1",
             dashboard_address="127.0.0.1:0" if dashboard else None,
             silence_logs=logging.ERROR,
+            # The scheduler's HTTP routes (health, metrics) on a free port, not 8787.
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )
     finally:
         signal.signal(signal.SIGINT, previous)
