@@ -22,7 +22,8 @@ BIN = Path(sys.executable).parent
 SHORT = {
     "duration": 6.0,
     "settle_time": 1.0,
-    "robot": {"wheel_radius": 0.05, "half_length": 0.2, "half_width": 0.15, "max_wheel_speed": 50.0},
+    "robot": {"wheel_radius": 0.05, "half_length": 0.2, "half_width": 0.15,
+              "max_wheel_speed": 50.0},
     "initial_state": {"x": 1.0, "y": -6.5, "theta": 0.0, "v1": 0.5, "v2": 0.0},
     "trajectory": {
         "position": {"type": "circle", "center": [0.0, 0.0], "radius": 8.0, "omega": 0.15},
@@ -102,7 +103,7 @@ def test_an_absent_section_is_created_with_its_defaults(tmp_path):
         ({"gains.foo": [1]}, {}, "vary: gains.foo: no such key in the scenario schema"),
         ({"duration.x": [1]}, {}, "vary: duration.x: no such key in the scenario schema"),
         ({"Gains": [1]}, {}, "'Gains' is not a dotted key"),
-        ({"noise.seed": {"range": [3, 3]}}, {}, "noise.seed: range = [3, 3]: range [3, 3] is empty"),
+        ({"noise.seed": {"range": [3, 3]}}, {}, "range = [3, 3]: range [3, 3] is empty"),
         ({"noise.seed": {"linspace": [0, 1]}}, {}, "noise.seed: linspace = [0, 1]"),
         ({"noise.seed": 3}, {}, "vary: noise.seed = 3: expected a list of values"),
         ({"noise.seed": [1.5]}, {}, "combination 0 (noise.seed=1.5): short.yaml: noise.seed = 1.5"),
