@@ -314,5 +314,16 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, grid_plan, one_worker):
     for row in rows:
         want = expected[int(row["run"])]
         assert float(row["rms_position_error"]) == want["rms_position_error"]
-    with pytest.raises(ProcessLookupError):  # nothing of the campaign is left running
-        os.killpg(process.pid, 0)
+    assert group_ends(process.pid, within=30.0)  # nothing of the campaign is left running
+
+
+def group_ends(group: int, within: float) -> bool:
+    """Whether a process group empties (its last exited children are reaped by init) in time."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
