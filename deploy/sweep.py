@@ -116,7 +116,7 @@ def connect(
         try:
             import bokeh  # noqa: F401
         except ImportError:
-            raise CampaignError("--dashboard needs bokeh: pip install 'bokeh>=3.1'") from None
+            raise CampaignError("--dashboard needs bokeh: pip install 'mecanum-hil[dashboard]'") from None
     # Ctrl-C at a terminal reaches the whole process group: the workers are started ignoring it,
     # so that only this process reacts (it cancels the campaign and closes them in order).
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
