@@ -125,6 +125,13 @@ def test_bad_sweep_files_get_one_line_and_exit_2(tmp_path, capsys, vary, extra, 
     assert not (tmp_path / "out").exists()  # refused before anything ran
 
 
+def test_local_cluster_options_are_refused_with_a_scheduler(tmp_path, capsys):
+    path = write_sweep(tmp_path, {"noise.seed": [1]})
+    argv = ["sweep", str(path), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9"]
+    assert main([*argv, "--workers", "2"]) == 2
+    assert "--workers and --dashboard are for the local cluster" in capsys.readouterr().err
+
+
 def test_the_readme_sweep_reference_matches_the_schema():
     from mecanum.reference import SWEEP_SECTIONS, markdown_reference
 
