@@ -283,6 +283,8 @@ def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, A
         "overhead_per_run_s": overhead,
         "overhead_fraction": overhead / run,
         "failures": sum(1 for row in outcome.rows.values() if row["error"]),
+        # The cores the campaign actually got: below ``workers`` when other work shares them.
+        "cores_used": sum(row["cpu_time"] for row in outcome.rows.values()) / outcome.wall_time,
         "loadavg_1m": load,
     }
 
@@ -347,7 +349,8 @@ def format_table(results: dict[str, Any]) -> str:
             lines.append(
                 f"  {c['workers']} worker(s): {c['runs']} runs in {c['wall_time_s']:.1f} s, "
                 f"run {c['run_s']:.2f} s, overhead {1000 * c['overhead_per_run_s']:.1f} ms "
-                f"({100 * c['overhead_fraction']:.1f} %), load {c['loadavg_1m']:.2f}"
+                f"({100 * c['overhead_fraction']:.1f} %), {c['cores_used']:.2f} cores used, "
+                f"load {c['loadavg_1m']:.2f}"
             )
     if campaign["speedup"] is not None:
         lines.append(f"  2 workers / 1: {campaign['speedup']:.2f}x")

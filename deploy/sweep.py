@@ -42,7 +42,7 @@ def run_task(
     """One combination, run where the scheduler put it; returns its row (never raises)."""
     from deploy.runners import execute
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     summary: dict[str, Any] | None = None
     error: str | None = None
     try:
@@ -59,6 +59,7 @@ def run_task(
         "summary": summary,
         "error": error,
         "wall_time": time.perf_counter() - started,
+        "cpu_time": time.process_time() - cpu,  # of the worker process: what the machine gave
     }
 
 
@@ -116,7 +117,8 @@ def connect(
         try:
             import bokeh  # noqa: F401
         except ImportError:
-            raise CampaignError("--dashboard needs bokeh: pip install 'mecanum-hil[dashboard]'") from None
+            hint = "pip install 'mecanum-hil[dashboard]'"
+            raise CampaignError(f"--dashboard needs bokeh: {hint}") from None
     # Ctrl-C at a terminal reaches the whole process group: the workers are started ignoring it,
     # so that only this process reacts (it cancels the campaign and closes them in order).
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)

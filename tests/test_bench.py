@@ -28,5 +28,6 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
     campaign = results["sweep"]["two_workers"]
     assert campaign["runs"] == 4 and campaign["workers"] == 2 and campaign["failures"] == 0
     assert campaign["run_s"] > 0 and results["sweep"]["speedup"] is None
+    assert 0 < campaign["cores_used"] <= 2.5  # two single-threaded workers (and their comms)
     table = capsys.readouterr().out
     assert "control_step_us" in table and "lockstep_realtime_factor" in table
