@@ -52,8 +52,9 @@ def write_sweep(directory: Path, vary: dict, runner: str = "simulate", **extra) 
 
 
 def comparable(rows: dict) -> list[dict]:
-    """Every column of every row but the wall time, in combination order."""
-    return [{k: v for k, v in rows[i].items() if k != "wall_time"} for i in sorted(rows)]
+    """Every field of every row but the times it took, in combination order."""
+    timing = ("wall_time", "cpu_time")
+    return [{k: v for k, v in rows[i].items() if k not in timing} for i in sorted(rows)]
 
 
 def table(plan: sweep.Plan, rows: dict) -> list[dict]:
