@@ -129,7 +129,9 @@ def connect(
             processes=True,
             host="127.0.0.1",
             dashboard_address="127.0.0.1:0" if dashboard else None,
-            silence_logs=logging.ERROR,
+            # Workers killed while the cluster closes (after Ctrl-C) log errors that say nothing
+            # to the user; a worker lost during the campaign shows in sweep.json as retries.
+            silence_logs=logging.CRITICAL,
             # The scheduler's HTTP routes (health, metrics) on a free port, not 8787.
             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )

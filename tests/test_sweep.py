@@ -313,11 +313,11 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, grid_plan, one_worker):
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
     assert process.returncode == 130, err
-    assert "Traceback" not in err
+    assert "Traceback" not in err, err
     figures = json.loads((out / campaign.CAMPAIGN).read_text())
     assert figures["interrupted"] is True
     _, rows = campaign.read_results(out / campaign.RESULTS)
-    assert 2 <= len(rows) == figures["finished"] < 8
+    assert 2 <= len(rows) == figures["finished"] < 8, (len(rows), figures)
     expected = table(grid_plan, one_worker.rows)
     for row in rows:
         want = expected[int(row["run"])]
