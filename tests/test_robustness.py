@@ -178,7 +178,7 @@ def flood_client(host, port, replies):
 
 
 def test_flood_of_lines_and_connections_is_throttled_and_answered_right(tmp_path):
-    process, out, url = start_run(tmp_path, duration=8.0)
+    process, out, url = start_run(tmp_path, duration=6.0)
     host, port = url.removeprefix("tcp://").rsplit(":", 1)
     replies = []
     time.sleep(1.0)
@@ -193,7 +193,7 @@ def test_flood_of_lines_and_connections_is_throttled_and_answered_right(tmp_path
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0, summary["stop_reason"]
     assert summary["stop_reason"] is None and summary["ended_by"] == "completed"
-    assert summary["duration"] == pytest.approx(8.0) and summary["all_idle"]
+    assert summary["duration"] == pytest.approx(6.0) and summary["all_idle"]
     # At most operator.max_connections (8) are served at once: the rest are refused and counted.
     assert summary["operator_refused"] > 0
     refused = [r for r in replies if r == ["ERR too many connections"]]
@@ -212,10 +212,12 @@ def test_sigterm_mid_run_leaves_complete_outputs(tmp_path):
     process, out, _ = start_run(tmp_path, duration=30.0)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
-        trace = out / "trace.csv"
+        trace = out / "controller.csv"  # the run's own trace, recorded while it runs
         if trace.exists() and trace.stat().st_size > 20_000:
             break
         time.sleep(0.2)
+    else:
+        raise AssertionError("the run recorded no trace within 30 s")
     process.send_signal(signal.SIGTERM)
     assert process.wait(timeout=30) == 130
     check_complete_outputs(out, "interrupted by SIGTERM")
