@@ -22,6 +22,7 @@ from typing import Any
 
 import can
 
+from controller.columns import CONTROL_COLUMNS
 from controller.compensation import Compensation, predicted_pose
 from controller.drive_model import DriveParams
 from controller.form import ModelForm, check_sigma
@@ -70,11 +71,9 @@ KNOWN_AXIS_STATES = frozenset(int(s) for s in AxisState)
 _FOREIGN_KIND = {c: c.name.lower() for c in Command}
 """How a frame the controller does not use is counted in foreign_frames."""
 RECORD_COLUMNS: tuple[str, ...] = (
-    "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
-    "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
-    *(f"wheel_{w.key}" for w in WHEELS),
+    *CONTROL_COLUMNS,
     *(f"wheel_meas_{w.key}" for w in WHEELS),
-)  # fmt: skip
+)
 """One row per running period: odometry pose, commanded and measured wheel speeds [rad/s]."""
 
 

@@ -12,6 +12,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from controller.supervisor import MODE_NAMES
 from mecanum import config
 from mecanum.errors import MecanumHilError
 
@@ -23,12 +24,12 @@ EXIT_INTERRUPTED = 130
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-    from deploy.metrics import TRACE_COLUMNS
-    from deploy.outputs import FIGURE, RunDirectory
-    from deploy.progress import progress_bar
-    from deploy.simulate import simulate
-    from deploy.telemetry import RECORDING, record_trace
+    from deploy.record.columns import TRACE_COLUMNS
+    from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+    from deploy.record.outputs import FIGURE, RunDirectory
+    from deploy.record.telemetry import RECORDING, record_trace
+    from deploy.tools.progress import progress_bar
+    from deploy.tools.simulate import simulate
 
     scenario = config.load(args.config)
     out = RunDirectory(args.out)
@@ -86,9 +87,9 @@ def _hold_viewer(telemetry: object) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from deploy.launcher import InProcessRun
-    from deploy.outputs import RunDirectory
-    from deploy.progress import progress_bar
+    from deploy.record.outputs import RunDirectory
+    from deploy.runs.lockstep import InProcessRun
+    from deploy.tools.progress import progress_bar
 
     scenario = config.load(args.config)
     if (args.processes or args.realtime) and args.viewer != "none":
@@ -100,11 +101,11 @@ def _run(args: argparse.Namespace) -> int:
     out.begin()
     telemetry = None
     if args.processes:
-        from deploy.processes import run_processes
+        from deploy.runs.separate import run_processes
 
         summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
     elif args.realtime:
-        from deploy.processes import run_realtime
+        from deploy.runs.separate import run_realtime
 
         summary = run_realtime(
             scenario,
@@ -115,7 +116,7 @@ def _run(args: argparse.Namespace) -> int:
             announce=lambda text: print(text, file=sys.stderr, flush=True),
         )
     elif args.slcan:
-        from deploy.slcan_run import run_slcan
+        from deploy.runs.slcan import run_slcan
 
         port = 0 if args.operator_port is None else args.operator_port
         summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port)
@@ -153,8 +154,8 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
 
 
 def _controller(args: argparse.Namespace) -> int:
-    from deploy.nodes import run_controller
-    from deploy.outputs import RunDirectory
+    from deploy.record.outputs import RunDirectory
+    from deploy.runs.nodes import run_controller
 
     scenario = config.load(args.config)
     out = RunDirectory(args.out)
@@ -180,8 +181,8 @@ def _controller(args: argparse.Namespace) -> int:
 
 
 def _firmware(args: argparse.Namespace) -> int:
-    from deploy.nodes import run_firmware
-    from deploy.outputs import RunDirectory
+    from deploy.record.outputs import RunDirectory
+    from deploy.runs.nodes import run_firmware
 
     scenario = config.load(args.config)
     out = None
@@ -189,8 +190,8 @@ def _firmware(args: argparse.Namespace) -> int:
         out = RunDirectory(args.out)
         out.path.mkdir(parents=True, exist_ok=True)
     if args.slcan_server:
-        from deploy.slcan_bridge import serve_firmware
-        from deploy.slcan_server import parse_address
+        from deploy.slcan.bridge import serve_firmware
+        from deploy.slcan.server import parse_address
 
         if args.interface or args.channel:
             raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
@@ -242,7 +243,7 @@ def _operator(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from deploy.compare import compare_figure, load_run, table
+    from deploy.tools.compare import compare_figure, load_run, table
 
     runs = [(Path(d).name, *load_run(Path(d))) for d in (args.dir_a, args.dir_b)]
     print(table([(name, summary) for name, summary, _, _ in runs]))
@@ -254,7 +255,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _faults(args: argparse.Namespace) -> int:
-    from deploy.faults import fault_table, format_fault_table
+    from deploy.tools.fault_table import fault_table, format_fault_table
 
     scenario = config.load(args.config)
     rows = fault_table(scenario, args.seed)
@@ -266,14 +267,14 @@ def _faults(args: argparse.Namespace) -> int:
 def _identify(args: argparse.Namespace) -> int:
     import can
 
-    from deploy.identify import format_estimates, identify, write_controller
+    from deploy.tools.identify import format_estimates, identify, write_controller
 
     scenario = config.load(args.config)
     tap = None
     bus_log = None
     if args.out:
-        from deploy.buses import TappedBus
-        from deploy.buslog import CAN_LOG, BusLog
+        from deploy.bus.buses import TappedBus
+        from deploy.bus.buslog import CAN_LOG, BusLog
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -303,8 +304,8 @@ def _write_json(path: str | None, data: object) -> None:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from deploy.bench import bench_stress, format_stress, format_table, run_bench
-    from deploy.progress import progress_bar
+    from deploy.tools.bench import bench_stress, format_stress, format_table, run_bench
+    from deploy.tools.progress import progress_bar
 
     scenario = config.load(args.config)
     if args.stress:
@@ -326,9 +327,9 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from deploy import campaign
-    from deploy.progress import progress_bar
-    from deploy.sweep import connect, run_plan
+    from deploy.tools import campaign
+    from deploy.tools.progress import progress_bar
+    from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
     plan = sweep.load(args.sweep)
@@ -420,8 +421,8 @@ def _schema(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-    from deploy.outputs import FIGURE, TRACE, read_trace
+    from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+    from deploy.record.outputs import FIGURE, TRACE, read_trace
 
     directory = Path(args.dir)
     trace_path = directory / TRACE
@@ -513,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     operator.add_argument("--token", help="shared token (AUTH) for a channel off loopback")
     actions = operator.add_subparsers(dest="action", required=True, metavar="ACTION")
     mode_action = actions.add_parser("mode", help="request a mode")
-    mode_action.add_argument("mode", choices=("dexterous", "energy-saving"))
+    mode_action.add_argument("mode", choices=tuple(reversed(MODE_NAMES.values())))
     for name, text in (
         ("status", "print the controller's state"),
         ("stop", "hold the wheels at zero"),

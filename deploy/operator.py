@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 from urllib.parse import urlparse
 
+from controller.supervisor import MODE_NAMES
 from mecanum import config
 from mecanum.errors import ConfigError, MecanumHilError
 
@@ -31,7 +32,8 @@ LINES_PER_PERIOD = 10
 RATE_LIMIT = 50.0
 """Lines per second one client may send (burst: twice that); a flood is disconnected."""
 DEFAULT_URL = "tcp://127.0.0.1:7700"
-MODES = {"DEXTEROUS": 1, "ENERGY_SAVING": 0}
+MODES = {name.upper().replace("-", "_"): sigma for sigma, name in MODE_NAMES.items()}
+"""The operator's words for the modes: DEXTEROUS, ENERGY_SAVING."""
 
 
 class Controllable(Protocol):

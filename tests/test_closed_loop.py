@@ -9,8 +9,8 @@ from scipy.linalg import expm
 from controller.generic import compile_system
 from controller.models import mecanum_point, mecanum_symbolic
 from controller.trajectories import Reference
-from deploy.metrics import TRACE_COLUMNS
-from deploy.simulate import integrate
+from deploy.record.columns import TRACE_COLUMNS
+from deploy.tools.simulate import integrate
 from mecanum import config
 from mecanum.kinematics import wrap_angle
 from tests.conftest import scenario_data

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from controller.compensation import Compensation, predicted_pose
 from controller.drive_model import DriveModel, DriveParams, feedforward_horizon, respond
-from deploy.launcher import HIL_COLUMNS, InProcessRun
+from deploy.record.columns import HIL_COLUMNS
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.kinematics import Geometry
 from mecanum.noise import noise_process

@@ -6,9 +6,9 @@ import cantools
 import pytest
 
 from controller.node import NodeState
-from deploy.buses import open_bus
-from deploy.launcher import InProcessRun
-from deploy.outputs import RunDirectory
+from deploy.bus.buses import open_bus
+from deploy.record.outputs import RunDirectory
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.errors import StartupError
 from tests.conftest import REFERENCE_DBC, scenario_data

@@ -11,7 +11,7 @@ import can
 import cantools
 import pytest
 
-from deploy.buses import open_bus, unique_channel
+from deploy.bus.buses import open_bus, unique_channel
 from firmware_sim.electrical import COULOMB_SMOOTHING
 from firmware_sim.node import FirmwareNode
 from mecanum import config

@@ -9,8 +9,8 @@ import yaml
 
 from controller.node import NodeState
 from deploy.cli import main
-from deploy.launcher import InProcessRun
-from deploy.outputs import RunDirectory, read_trace
+from deploy.record.outputs import RunDirectory, read_trace
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.errors import StartupError
 from tests.conftest import LOADED_MACHINE, scenario_data

@@ -9,11 +9,11 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deploy.buses import TappedBus, open_bus, unique_channel
+from deploy.bus.buses import TappedBus, open_bus, unique_channel
+from deploy.bus.faults import FaultyBus
 from deploy.cli import main
-from deploy.faults import FaultyBus
-from deploy.launcher import InProcessRun
-from deploy.metrics import RUN_SUMMARY_KEYS
+from deploy.record.metrics import RUN_SUMMARY_KEYS
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from tests.conftest import LOADED_MACHINE, scenario_data
 

@@ -11,11 +11,12 @@ import pytest
 import yaml
 
 from controller.node import NodeState
-from deploy.buses import open_bus
+from deploy.bus.buses import open_bus
 from deploy.cli import main
-from deploy.launcher import HIL_COLUMNS, InProcessRun
 from deploy.operator import send_command
-from deploy.outputs import RunDirectory, read_trace
+from deploy.record.columns import HIL_COLUMNS
+from deploy.record.outputs import RunDirectory, read_trace
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.errors import StartupError
 from mecanum.kinematics import WHEELS

@@ -4,9 +4,9 @@ import can
 import pytest
 import yaml
 
-from deploy.buses import TappedBus
-from deploy.buslog import BusLog
-from deploy.identify import identify, write_controller
+from deploy.bus.buses import TappedBus
+from deploy.bus.buslog import BusLog
+from deploy.tools.identify import identify, write_controller
 from mecanum import config
 from mecanum.kinematics import WHEELS
 from mecanum.protocol import AxisState, Codec, Command

@@ -116,7 +116,7 @@ def beat(state, result=None, errors=None):
 def drives(tmp_path):
     from can_remote.server import RemoteServer
 
-    from deploy.buses import unique_channel
+    from deploy.bus.buses import unique_channel
 
     server = RemoteServer(host="127.0.0.1", port=0, interface="virtual", channel=unique_channel())
     thread = threading.Thread(target=server.serve_forever, daemon=True)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from deploy.operator import OperatorServer
-from deploy.outputs import read_trace
+from deploy.record.outputs import read_trace
 from deploy.record.recorder import Recorder
 from deploy.record.rings import FRAME_DTYPE, SharedRing
 from mecanum import config

@@ -15,10 +15,11 @@ import pytest
 import yaml
 from can.interfaces.virtual import channels as virtual_channels
 
-from deploy.launcher import InProcessRun, paced_loop
 from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
-from deploy.outputs import RunDirectory, read_trace
-from deploy.telemetry import rerun_executable
+from deploy.pacing import paced_loop
+from deploy.record.outputs import RunDirectory, read_trace
+from deploy.record.telemetry import rerun_executable
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.protocol import AxisState, Codec, Command
 from tests.conftest import LOADED_MACHINE, ROOT, scenario_data

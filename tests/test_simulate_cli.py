@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from deploy.cli import main
-from deploy.outputs import read_trace
+from deploy.record.outputs import read_trace
 from mecanum.noise import noise_process
 from tests.conftest import CONFIG, scenario_data
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from deploy.slcan_adapter import SlcanAdapter, Status
-from deploy.slcan_codec import (
+from deploy.slcan.adapter import SlcanAdapter, Status
+from deploy.slcan.codec import (
     BEL,
     MAX_LINE,
     LineSplitter,
@@ -17,7 +17,7 @@ from deploy.slcan_codec import (
     parse_command,
     parse_frame,
 )
-from deploy.slcan_wire import BusWire
+from deploy.slcan.wire import BusWire
 from mecanum.protocol import frame_bits
 
 

@@ -10,12 +10,12 @@ import can
 import pytest
 import yaml
 
-from deploy.buses import open_bus
+from deploy.bus.buses import open_bus
 from deploy.cli import main
-from deploy.launcher import paced_loop
-from deploy.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller
-from deploy.outputs import RunDirectory, read_trace
-from deploy.slcan_bridge import SlcanAdapterServer
+from deploy.pacing import paced_loop
+from deploy.record.outputs import RunDirectory, read_trace
+from deploy.runs.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller
+from deploy.slcan.bridge import SlcanAdapterServer
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 from mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
@@ -290,7 +290,7 @@ def test_run_slcan_tracks_to_its_normal_end_through_the_adapter(slcan_run):
 
 
 def tmp_lockstep(scenario):
-    from deploy.launcher import InProcessRun
+    from deploy.runs.lockstep import InProcessRun
 
     return InProcessRun(scenario, None, noise=False, operator=False).run()
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from deploy import campaign
 from deploy.cli import main
-from deploy.sweep import Cluster, connect, run_plan, run_task
+from deploy.tools import campaign
+from deploy.tools.sweep import Cluster, connect, run_plan, run_task
 from mecanum import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -322,7 +322,9 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, grid_plan, one_worker):
     figures = json.loads((out / campaign.CAMPAIGN).read_text())
     assert figures["interrupted"] is True
     _, rows = campaign.read_results(out / campaign.RESULTS)
-    assert 2 <= len(rows) == figures["finished"] < 8, (len(rows), figures)
+    # Two runs had written their directories; the second's result may not have reached the
+    # campaign when Ctrl-C came, the first's had.
+    assert 1 <= len(rows) == figures["finished"] < 8, (len(rows), figures)
     expected = table(grid_plan, one_worker.rows)
     for row in rows:
         want = expected[int(row["run"])]

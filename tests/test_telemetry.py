@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.launcher import InProcessRun
-from deploy.metrics import TRACE_COLUMNS
-from deploy.outputs import RunDirectory
-from deploy.simulate import integrate
-from deploy.telemetry import Telemetry, footprint, rerun_executable, wheel_outlines
+from deploy.record.columns import TRACE_COLUMNS
+from deploy.record.outputs import RunDirectory
+from deploy.record.telemetry import Telemetry, footprint, rerun_executable, wheel_outlines
+from deploy.runs.lockstep import InProcessRun
+from deploy.tools.simulate import integrate
 from mecanum import config
 from tests.conftest import scenario_data
 

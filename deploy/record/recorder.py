@@ -81,9 +81,9 @@ def _serve(spec: RecorderSpec, conn: Any) -> None:
     # Ctrl-C reaches the whole process group: the run decides when recording ends, not it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    from deploy.buslog import CAN_LOG, BusLog
-    from deploy.outputs import RunDirectory, TraceWriter
-    from deploy.telemetry import RECORDING, Telemetry
+    from deploy.bus.buslog import CAN_LOG, BusLog
+    from deploy.record.outputs import RunDirectory, TraceWriter
+    from deploy.record.telemetry import RECORDING, Telemetry
 
     out = RunDirectory(spec.out)
     rows = SharedRing((float, (len(spec.columns),)), spec.row_capacity, spec.rows_ring)

@@ -18,9 +18,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from deploy.launcher import HIL_COLUMNS, InProcessRun
-from deploy.metrics import TRACE_COLUMNS, position_errors
-from deploy.simulate import integrate
+from deploy.record.columns import HIL_COLUMNS, TRACE_COLUMNS
+from deploy.record.metrics import position_errors
+from deploy.runs.lockstep import InProcessRun
+from deploy.tools.simulate import integrate
 from mecanum import config
 from mecanum.noise import Reading, stationary_std
 

@@ -3,7 +3,7 @@ simulated adapter in a process of their own, in real time.
 
 The firmware process (``firmware-sim --slcan-server 127.0.0.1:0``) prints the adapter's address;
 the controller runs here, as ``mecanum-hil controller --interface slcan`` would, as in every
-real-time run (:func:`deploy.processes.run_realtime`). The adapter's own counts join the summary.
+real-time run (:func:`deploy.runs.separate.run_realtime`). The adapter's own counts join the summary.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from deploy.outputs import RunDirectory
-from deploy.processes import DriveLink, run_realtime
-from deploy.slcan_bridge import ADAPTER_SUMMARY
+from deploy.record.outputs import RunDirectory
+from deploy.runs.separate import DriveLink, run_realtime
+from deploy.slcan.bridge import ADAPTER_SUMMARY
 from mecanum import config
 
 ANNOUNCE = "slcan adapter on "

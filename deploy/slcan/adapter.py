@@ -14,7 +14,7 @@ from enum import IntFlag
 
 import can
 
-from deploy.slcan_codec import (
+from deploy.slcan.codec import (
     BEL,
     CR,
     SlcanCommand,

@@ -27,8 +27,8 @@ from controller.node import ControllerNode, NodeState
 from controller.setup import build_supervisor, mecanum_gains
 from controller.supervisor import ModeController
 from controller.trajectories import Reference
-from deploy.buses import open_bus, unique_channel
-from deploy.launcher import InProcessRun
+from deploy.bus.buses import open_bus, unique_channel
+from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.kinematics import WHEELS, wrap_angle
 from mecanum.protocol import AxisState, Codec, Command, frame_bits
@@ -195,8 +195,8 @@ def realtime_run(
 
     ``stress(operator_url)``: started once the operator channel is announced (the stress bench).
     """
-    from deploy.outputs import RunDirectory
-    from deploy.processes import run_realtime
+    from deploy.record.outputs import RunDirectory
+    from deploy.runs.separate import run_realtime
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "scenario.yaml"
@@ -232,8 +232,8 @@ def bench_realtime(
 def bench_stress(
     scenario: config.Scenario, duration: float, priority: int | None = None
 ) -> dict[str, Any]:
-    """100 and 500 Hz real time, ``duration`` [s] each, beside the stressors of deploy.stress."""
-    from deploy import stress
+    """100 and 500 Hz real time, ``duration`` [s] each, beside deploy.tools.stress's stressors."""
+    from deploy.tools import stress
 
     def run(rate: float, on_operator: Callable[[str], object]) -> dict[str, Any]:
         at_rate = _at_rate(scenario, rate, duration, priority)
@@ -299,7 +299,7 @@ def run_bench(
         results["node_period_us"]["median"] / bus_time_us
     )
     say("slcan")
-    from deploy.slcan_bench import bench_slcan
+    from deploy.tools.slcan_bench import bench_slcan
 
     results["slcan"] = bench_slcan(scenario, quick)
     results["slcan"]["node_period_us"]["virtual_median"] = results["node_period_us"]["median"]
@@ -331,7 +331,7 @@ def format_stress(results: dict[str, Any]) -> str:
 
 def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, Any]:
     """``runs`` offline runs over noise seeds on a fresh local cluster of ``workers``."""
-    from deploy.sweep import connect, run_plan
+    from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
     base = scenario.model_dump(mode="json")

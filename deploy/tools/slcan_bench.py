@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from controller.node import ControllerNode, NodeState
-from deploy.buses import open_bus
-from deploy.slcan_bridge import SlcanAdapterServer
-from deploy.slcan_host import SerialLineBus
+from deploy.bus.buses import open_bus
+from deploy.slcan.bridge import SlcanAdapterServer
+from deploy.slcan.host import SerialLineBus
 from mecanum import config
 from mecanum.kinematics import WHEELS
 from mecanum.protocol import AxisState, Codec, Command, frame_bits

@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from deploy.figures import shade_modes
-from deploy.outputs import SUMMARY, TRACE, read_trace
+from deploy.record.figures import shade_modes
+from deploy.record.outputs import SUMMARY, TRACE, read_trace
 from mecanum.errors import ConfigError
 
 FIGURES = (

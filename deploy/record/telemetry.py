@@ -15,6 +15,7 @@ import logging
 import shutil
 import socket
 import subprocess
+import sys
 import time
 import urllib.parse
 from collections.abc import Sequence
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.supervisor import SwitchEvent
+from controller.supervisor import MODE_NAMES, SwitchEvent
 from controller.trajectories import Reference, SigmaSchedule
 from mecanum import config
 from mecanum.errors import ConfigError
@@ -33,8 +34,7 @@ log = logging.getLogger(__name__)
 
 RECORDING = "run.rrd"
 VIEWERS = ("none", "spawn", "web")
-MODE_LABELS = {0: "energy-saving", 1: "dexterous"}
-MODE_COLORS = {"energy-saving": (150, 150, 150), "dexterous": (255, 160, 60)}
+MODE_COLORS = {MODE_NAMES[0]: (150, 150, 150), MODE_NAMES[1]: (255, 160, 60)}
 WHEEL_COLORS = {
     "fl": (31, 119, 180),
     "fr": (214, 39, 40),
@@ -64,10 +64,9 @@ def disable_analytics(rerun: str) -> None:
 
 def rerun_executable() -> str:
     """The ``rerun`` command installed with rerun-sdk."""
-    here = Path(__file__).resolve()
     for candidate in (
         Path(shutil.which("rerun") or ""),
-        here.parent.parent / ".venv" / "bin" / "rerun",
+        Path(sys.executable).parent / "rerun",  # installed beside this interpreter (a venv)
     ):
         if candidate.name and candidate.is_file():
             return str(candidate)
@@ -292,7 +291,7 @@ class Telemetry:
             if value != self._last_mode[name]:
                 self._last_mode[name] = value
                 self.rec.set_time("sim_time", duration=t)
-                self.rec.log(f"mode/{name}", self.rr.StateChange(state=MODE_LABELS[value]))
+                self.rec.log(f"mode/{name}", self.rr.StateChange(state=MODE_NAMES[value]))
         draw = self._row_count % self._robot_every == 1 or self._robot_every == 1
         for path, entity, suffix in self._traced:
             x, y, theta = self._pose(row, suffix)
@@ -411,7 +410,7 @@ class Telemetry:
         for event in events:
             self.rec.set_time("sim_time", duration=event.t_active)
             text = (
-                f"{MODE_LABELS[event.from_sigma]} -> {MODE_LABELS[event.to_sigma]}: {event.reason} "
+                f"{MODE_NAMES[event.from_sigma]} -> {MODE_NAMES[event.to_sigma]}: {event.reason} "
                 f"(requested at {event.t_requested:.2f} s)"
             )
             level = "WARN" if event.reason.startswith("fallback") else "INFO"

@@ -15,23 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from controller.node import ControllerNode, NodeState
-from deploy.buses import LoopbackServer, TappedBus, open_bus
-from deploy.faults import NodeFaults
-from deploy.faults import wrap as wrap_faults
-from deploy.launcher import (
-    COLLECT_EVERY,
-    NODE_COLUMNS,
-    LoopTiming,
-    Terminated,
-    lock_memory,
-    paced_loop,
-    paced_steps,
-    quiet_collector,
-    termination_as_interrupt,
-    use_realtime_priority,
-)
+from deploy.bus.buses import LoopbackServer, TappedBus, open_bus
+from deploy.bus.faults import NodeFaults
+from deploy.bus.faults import wrap as wrap_faults
+from deploy.pacing import COLLECT_EVERY, LoopTiming, Terminated, lock_memory, paced_loop, paced_steps, quiet_collector, termination_as_interrupt, use_realtime_priority
+from deploy.record.columns import NODE_COLUMNS
 from deploy.operator import close_channels, serve_channels_until, start_channels
-from deploy.outputs import RunDirectory
+from deploy.record.outputs import RunDirectory
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 

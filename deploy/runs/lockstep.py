@@ -7,210 +7,30 @@ each node is paced by ``time.monotonic()``; the node code is the same in both.
 
 from __future__ import annotations
 
-import gc
 import logging
-import math
 import os
-import signal
-import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass, field
-from types import FrameType
+from collections.abc import Callable
+from contextlib import ExitStack
 from typing import Any
 
 import can
 import numpy as np
 
-from controller.node import RECORD_COLUMNS, ControllerNode, NodeState
-from deploy.buses import TappedBus, open_bus, unique_channel
-from deploy.buslog import CAN_LOG, BusLog
-from deploy.faults import DriveSnapshot, NodeFaults
-from deploy.faults import wrap as wrap_faults
-from deploy.metrics import complete_run_summary, realtime_factor, summarize
-from deploy.outputs import BackgroundWriter, RunDirectory, TraceWriter
+from controller.node import ControllerNode, NodeState
+from deploy.pacing import Terminated, termination_as_interrupt
+from deploy.record.columns import HIL_COLUMNS
+from deploy.bus.buses import TappedBus, open_bus, unique_channel
+from deploy.bus.buslog import CAN_LOG, BusLog
+from deploy.bus.faults import DriveSnapshot, NodeFaults
+from deploy.bus.faults import wrap as wrap_faults
+from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.record.outputs import BackgroundWriter, RunDirectory, TraceWriter
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
 log = logging.getLogger(__name__)
 
-TRUTH_COLUMNS = ("x_true", "y_true", "theta_true")
-NODE_COLUMNS: tuple[str, ...] = (*RECORD_COLUMNS, "t_node")
-"""A controller's own trace: its record and the node time [s] of each row."""
-NOISE_COLUMNS = ("n1", "n2", "n3")
-"""The actuation noise the simulated drives add to u (units of u; zero without noise)."""
-PLANT_COLUMNS: tuple[str, ...] = (*TRUTH_COLUMNS, *NOISE_COLUMNS)
-HIL_COLUMNS: tuple[str, ...] = (*NODE_COLUMNS, *PLANT_COLUMNS)
-
-
-COLLECT_EVERY = 0.1
-"""How often a real-time loop collects its young garbage [s]: often enough that one pass stays
-far below a 1 kHz period (at 1 s a pass took 0.4 ms)."""
-
-
-SchedulerState = tuple[int, int]
-
-
-def use_realtime_priority(priority: int | None) -> SchedulerState | None:
-    """Put the calling thread (and the threads it starts later) under SCHED_FIFO.
-
-    Threads inherit the policy of their creator, so calling this before a run starts its threads
-    keeps a busy lower-priority process from descheduling whichever thread holds the GIL.
-    Returns the previous (policy, priority) for :func:`restore_priority`, or None if not applied.
-    """
-    if priority is None or not hasattr(os, "sched_setscheduler"):
-        return None
-    previous = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as exc:
-        log.warning("controller.realtime_priority %d not applied: %s", priority, exc)
-        return None
-    return previous
-
-
-def lock_memory() -> bool:
-    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is swapped out or faulted in
-    from disk in the middle of a period. Needs root or a large RLIMIT_MEMLOCK; returns whether
-    it was applied."""
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("c")
-    if name is None or not sys.platform.startswith("linux"):
-        return False
-    libc = ctypes.CDLL(name, use_errno=True)
-    mcl_current, mcl_future = 1, 2
-    if libc.mlockall(mcl_current | mcl_future) != 0:
-        log.info("memory not locked: %s", os.strerror(ctypes.get_errno()))
-        return False
-    return True
-
-
-def restore_priority(previous: SchedulerState | None) -> None:
-    if previous is not None:
-        os.sched_setscheduler(0, previous[0], os.sched_param(previous[1]))
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, delivered like Ctrl-C so that the same clean-up runs."""
-
-
-@contextmanager
-def termination_as_interrupt() -> Iterator[None]:
-    """While active, SIGTERM raises :class:`Terminated` in the main thread."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def raise_terminated(signum: int, frame: FrameType | None) -> None:
-        raise Terminated()
-
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-@dataclass
-class LoopTiming:
-    """Real-time pacing figures of the controller loop [s]."""
-
-    jitter: list[float] = field(default_factory=list)
-    deadline_misses: int = 0
-
-    def figures(self) -> dict[str, Any]:
-        if not self.jitter:
-            return {"deadline_misses": self.deadline_misses}
-        values = np.abs(np.array(self.jitter)) * 1000.0
-        return {
-            "deadline_misses": self.deadline_misses,
-            "jitter_ms": {
-                "p50": float(np.percentile(values, 50)),
-                "p99": float(np.percentile(values, 99)),
-                "max": float(values.max()),
-            },
-        }
-
-
-def paced_loop(
-    period: float,
-    start: float,
-    step: Callable[[float], bool],
-    timing: LoopTiming | None = None,
-    collect_every: float | None = None,
-    phase: float = 0.0,
-    idle: Callable[[float], None] | None = None,
-) -> int:
-    """Call ``step(t)`` every ``period`` [s] from monotonic ``start`` until it returns False.
-
-    Deadlines are absolute (no drift), at ``start + phase + k * period``; t is counted from
-    ``start``. A step that ends after the next deadline is a miss. With ``collect_every`` [s],
-    young garbage is collected that often, in a period's slack. ``idle(deadline)`` fills the
-    wait before each deadline (it must return by then; default: sleep). A loop that starts
-    after ``start`` begins at the next deadline (a node that was not yet running has nothing
-    to catch up). Returns the number of steps.
-    """
-    gc_every = max(1, round(collect_every / period)) if collect_every else 0
-    late = time.monotonic() - (start + phase)
-    first = k = math.floor(late / period) + 1 if late > 0 else 0
-    while True:
-        deadline = start + phase + k * period
-        if idle is not None:
-            idle(deadline)
-        else:
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        now = time.monotonic()
-        if timing is not None:
-            timing.jitter.append(now - deadline)
-        if not step(now - start):
-            return k + 1 - first
-        finished = time.monotonic()
-        if timing is not None and finished > deadline + period:
-            timing.deadline_misses += 1
-        if gc_every and k % gc_every == 0 and deadline + period - finished > 0.5 * period:
-            gc.collect(1)  # the young generations, in the slack of a period
-        k += 1
-
-
-def paced_steps(period: float, start: float, step: Callable[[float], object]) -> Callable[[], None]:
-    """One call, one ``step(t)`` at the next deadline of the grid ``start + k * period``.
-
-    For the wind-down after an interruption: the steps go on at the loop's rate, on its clock.
-    """
-
-    def next_step() -> None:
-        now = time.monotonic()
-        deadline = start + (math.floor((now - start) / period) + 1) * period
-        if deadline > now:
-            time.sleep(deadline - now)
-        step(deadline - start)
-
-    return next_step
-
-
-@contextmanager
-def quiet_collector() -> Iterator[None]:
-    """No automatic garbage collection inside a real-time loop (a full pass takes milliseconds).
-
-    What exists is frozen out of the collector; the loop collects young generations itself when
-    a period has slack (see :func:`paced_loop`); a full collection runs at the end.
-    """
-    was_enabled = gc.isenabled()
-    gc.freeze()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-        gc.unfreeze()
-        gc.collect()
 
 
 class InProcessRun:
@@ -263,7 +83,7 @@ class InProcessRun:
                 undo.callback(self.trace.close)
             self.telemetry = None
             if out is not None:
-                from deploy.telemetry import RECORDING, Telemetry
+                from deploy.record.telemetry import RECORDING, Telemetry
 
                 self.telemetry = Telemetry(
                     out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
@@ -451,8 +271,8 @@ class InProcessRun:
         summary = self.summary()
         if self.out is not None:
             if self.rows:
-                from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-                from deploy.outputs import FIGURE
+                from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+                from deploy.record.outputs import FIGURE
 
                 rows = np.array(self.rows)
                 save_paper_figure(HIL_COLUMNS, rows, self.out.file(FIGURE), "HIL run")

@@ -1,4 +1,4 @@
-"""Trace columns and the figures of summary.json, computed from a trace."""
+"""The figures of summary.json, computed from a trace."""
 
 from __future__ import annotations
 
@@ -8,18 +8,9 @@ from typing import Any
 import numpy as np
 
 from controller.supervisor import SwitchEvent
+from deploy.record.columns import TRACE_COLUMNS
 from mecanum import config
 from mecanum.kinematics import WHEELS
-
-TRACE_COLUMNS: tuple[str, ...] = (
-    "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",
-    "x", "y", "theta", "v1", "v2", "u1", "u2", "u3",
-    *(f"wheel_{w.key}" for w in WHEELS),
-    "n1", "n2", "n3",
-)  # fmt: skip
-"""SI units and radians; wheel speeds [rad/s] from the inverse kinematics of (v1, v2, u3);
-(n1, n2, n3) the actuation noise added to u (zero without noise)."""
-NOISE_COLUMNS = ("n1", "n2", "n3")
 
 
 def _col(trace: np.ndarray, name: str, columns: Sequence[str] = TRACE_COLUMNS) -> np.ndarray:

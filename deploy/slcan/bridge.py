@@ -1,7 +1,7 @@
 """The simulated SLCAN adapter between a TCP serial line and the drives' virtual CAN bus.
 
-Lines from the host are answered by the adapter's firmware (:mod:`deploy.slcan_adapter`); the
-frames it accepts, and those the drives send, cross the paced bus (:mod:`deploy.slcan_wire`)
+Lines from the host are answered by the adapter's firmware (:mod:`deploy.slcan.adapter`); the
+frames it accepts, and those the drives send, cross the paced bus (:mod:`deploy.slcan.wire`)
 before they reach the other side. :func:`serve_firmware` is ``firmware-sim --slcan-server``: the
 four simulated drives on a private virtual bus, the adapter the only way to them.
 """
@@ -17,13 +17,13 @@ from typing import Any
 
 import can
 
-from deploy.buses import open_bus, unique_channel
-from deploy.nodes import run_firmware
-from deploy.outputs import RunDirectory
-from deploy.slcan_adapter import SlcanAdapter, Status
-from deploy.slcan_codec import LineSplitter
-from deploy.slcan_server import SerialLineServer
-from deploy.slcan_wire import BusWire
+from deploy.bus.buses import open_bus, unique_channel
+from deploy.record.outputs import RunDirectory
+from deploy.runs.nodes import run_firmware
+from deploy.slcan.adapter import SlcanAdapter, Status
+from deploy.slcan.codec import LineSplitter
+from deploy.slcan.server import SerialLineServer
+from deploy.slcan.wire import BusWire
 from mecanum import config
 
 log = logging.getLogger(__name__)

@@ -23,21 +23,13 @@ import can
 import numpy as np
 
 from controller.node import SHUTDOWN_KEYS
-from deploy.buses import LoopbackServer, open_bus
-from deploy.buslog import CAN_LOG, BusLog
-from deploy.faults import SETTLE_AFTER_STOP
-from deploy.launcher import HIL_COLUMNS, NODE_COLUMNS
-from deploy.metrics import complete_run_summary, realtime_factor, summarize
-from deploy.nodes import (
-    CONTROLLER_SUMMARY,
-    CONTROLLER_TRACE,
-    FIRMWARE_SUMMARY,
-    NODE_FAULT_KEYS,
-    PLANT_TRACE,
-    read_plant,
-    run_controller,
-)
-from deploy.outputs import FIGURE, RunDirectory, read_trace
+from deploy.bus.buses import LoopbackServer, open_bus
+from deploy.bus.buslog import CAN_LOG, BusLog
+from deploy.bus.faults import SETTLE_AFTER_STOP
+from deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS
+from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.runs.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, FIRMWARE_SUMMARY, NODE_FAULT_KEYS, PLANT_TRACE, read_plant, run_controller
+from deploy.record.outputs import FIGURE, RunDirectory, read_trace
 from mecanum import config
 from mecanum.errors import MecanumHilError
 
@@ -252,12 +244,12 @@ def _merge(
     summary: dict[str, Any] = {"controller": "unified", "mode": mode}
     if merged.size:
         summary.update(summarize(scenario, merged, [], None, HIL_COLUMNS, "_true"))
-        from deploy.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+        from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
 
         save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), f"HIL run ({mode})")
         save_noise_figure(HIL_COLUMNS, merged, out.file(NOISE_FIGURE), f"HIL run ({mode})")
     from controller.supervisor import SwitchEvent
-    from deploy.telemetry import RECORDING, record_trace
+    from deploy.record.telemetry import RECORDING, record_trace
 
     events = [SwitchEvent.from_dict(e) for e in node_summary["events"]]
     stop = (node_summary["stop_reason"], node_summary["stop_time"])

@@ -20,7 +20,7 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs:
     """
     try:
         if interface == "slcan":
-            from deploy.slcan_host import open_slcan
+            from deploy.slcan.host import open_slcan
 
             return open_slcan(channel, bitrate)
         return can.Bus(interface=interface, channel=channel, **kwargs)

@@ -21,7 +21,8 @@ from controller.naive import NaiveSwitching
 from controller.setup import build_law, build_supervisor
 from controller.supervisor import Decision, ModeController, SwitchEvent, Target
 from controller.trajectories import Reference, Sample, SigmaSchedule
-from deploy.metrics import TRACE_COLUMNS, summarize
+from deploy.record.columns import TRACE_COLUMNS
+from deploy.record.metrics import summarize
 from mecanum import config
 from mecanum.errors import SingularityError
 from mecanum.kinematics import inverse

@@ -1,7 +1,7 @@
 """``mecanum-hil identify``: measure the drives' lag, dead time and ramp over the bus.
 
 The robot is on blocks, wheels free. Every drive is armed in velocity control with the
-scenario's input mode and driven through the same excitation (deploy/identification.py); the
+scenario's input mode and driven through the same excitation (deploy/tools/identification.py); the
 commands sent and the speeds the drives report are fitted, per drive, by the drive model the
 controller compensates. Whatever happens (the end, a drive fault, stale encoders, Ctrl-C), every
 drive is sent zero velocity, then IDLE, and the node waits for the heartbeats that confirm it.
@@ -24,7 +24,7 @@ from typing import Any
 import can
 import yaml
 
-from deploy.identification import DriveEstimate, excitation, excitation_length, fit_drive
+from deploy.tools.identification import DriveEstimate, excitation, excitation_length, fit_drive
 from mecanum import config
 from mecanum.errors import ConfigError, SafetyError, StartupError
 from mecanum.kinematics import WHEELS, Wheel
@@ -246,7 +246,7 @@ def identify(
     firmware_setup: Callable[[Any], None] | None = None,
 ) -> Identification:
     """Run the experiment on the configured bus; ``tap`` wraps the host's bus (a log)."""
-    from deploy.buses import open_bus, unique_channel
+    from deploy.bus.buses import open_bus, unique_channel
 
     interface = interface or scenario.bus.interface
     lockstep = interface == "virtual"
@@ -276,8 +276,8 @@ def _lockstep(
     channel: str,
     firmware_setup: Callable[[Any], None] | None,
 ) -> None:
-    from deploy.buses import open_bus
-    from deploy.faults import wrap as wrap_faults
+    from deploy.bus.buses import open_bus
+    from deploy.bus.faults import wrap as wrap_faults
     from firmware_sim.node import FirmwareNode
 
     clock = {"t": 0.0}
@@ -303,7 +303,7 @@ def _lockstep(
 def _realtime(node: IdentifyNode) -> None:
     import time
 
-    from deploy.launcher import paced_loop, termination_as_interrupt
+    from deploy.pacing import paced_loop, termination_as_interrupt
 
     with termination_as_interrupt():
         paced_loop(1.0 / RATE_HZ, time.monotonic(), node.step)

@@ -30,7 +30,7 @@ def shade_modes(axes: Axes, t: np.ndarray, sigma: np.ndarray) -> None:
 
 
 def paper_figure(columns: Sequence[str], trace: np.ndarray, title: str = "") -> Figure:
-    """Draw the figure of a trace (columns of ``deploy.metrics.TRACE_COLUMNS`` at least)."""
+    """Draw the figure of a trace (columns of ``deploy.record.columns.TRACE_COLUMNS`` at least)."""
     col = {name: trace[:, i] for i, name in enumerate(columns)}
     t, sigma = col["t"], col["sigma"]
     figure = plt.figure(figsize=(13, 7), layout="constrained")

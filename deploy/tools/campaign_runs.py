@@ -36,13 +36,13 @@ def execute(
 def _simulate(
     scenario: config.Scenario, controller: str, noise: bool, out: Path | None
 ) -> dict[str, Any]:
-    from deploy.simulate import simulate
+    from deploy.tools.simulate import simulate
 
     result = simulate(scenario, controller, noise=noise)
     if out is not None:
-        from deploy.figures import save_paper_figure
-        from deploy.metrics import TRACE_COLUMNS
-        from deploy.outputs import FIGURE, RunDirectory
+        from deploy.record.columns import TRACE_COLUMNS
+        from deploy.record.figures import save_paper_figure
+        from deploy.record.outputs import FIGURE, RunDirectory
 
         directory = RunDirectory(out)
         directory.begin()
@@ -59,8 +59,8 @@ def _simulate(
 
 
 def _run(scenario: config.Scenario, noise: bool, out: Path | None) -> dict[str, Any]:
-    from deploy.launcher import InProcessRun
-    from deploy.outputs import RunDirectory
+    from deploy.record.outputs import RunDirectory
+    from deploy.runs.lockstep import InProcessRun
 
     directory = None
     if out is not None:

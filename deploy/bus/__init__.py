@@ -1,0 +1,1 @@
+"""The CAN bus plumbing: opening interfaces, fault injection, the bus log."""

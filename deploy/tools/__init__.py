@@ -1,0 +1,1 @@
+"""The commands built on the runs: simulate, bench, faults, compare, identify, sweep."""

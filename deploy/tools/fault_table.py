@@ -1,0 +1,78 @@
+"""``mecanum-hil faults``: the standard fault table of a scenario, each fault alone, in lockstep."""
+
+from __future__ import annotations
+
+from mecanum import config
+
+FAULT_CASES: dict[str, dict[str, object]] = {
+    "none": {},
+    "drop 5 %": {"drop_rate": 0.05},
+    "drop 10 %": {"drop_rate": 0.10},
+    "drop 20 %": {"drop_rate": 0.20},
+    "drop 30 %": {"drop_rate": 0.30},
+    "burst 0.2 s every 10 s": {"burst": {"every": 10.0, "length": 0.2}},
+    "burst 0.05 s every 5 s": {"burst": {"every": 5.0, "length": 0.05}},
+    "delay 4 ms": {"delay": 0.004},
+    "duplicates 1 %": {"duplicate_rate": 0.01},
+    "reorder 5 %": {"reorder_rate": 0.05},
+    "corruption 1 %": {"corrupt_rate": 0.01},
+    "send errors 1 %": {"send_error_rate": 0.01},
+    "send errors 20 %": {"send_error_rate": 0.2},
+    "firmware stops at 25 s": {"firmware_stop_at": 25.0},
+    "controller stops at 40 s": {"controller_stop_at": 40.0},
+}
+"""The standard fault table: each case alone, on the scenario's path, in lockstep."""
+
+
+def fault_table(
+    scenario: config.Scenario, seed: int = 3, cases: dict[str, dict[str, object]] | None = None
+) -> list[dict[str, object]]:
+    """Run each case in lockstep (no outputs, noise off); one row of figures per case."""
+    from deploy.runs.lockstep import InProcessRun
+
+    rows = []
+    for name, faults in (cases or FAULT_CASES).items():
+        data = scenario.model_dump(mode="python")
+        data["faults"] = {"seed": seed, **faults}
+        data["operator"]["enabled"] = False
+        summary = InProcessRun(
+            config.Scenario.model_validate(data), None, noise=False, operator=False
+        ).run()
+        figures = summary.get("faults", {})
+        rows.append(
+            {
+                "case": name,
+                "rms_position_error": summary.get("rms_position_error"),
+                "max_position_error": summary.get("max_position_error"),
+                "safe_stops": int(summary["stop_reason"] is not None),
+                "completed": summary["stop_reason"] is None
+                and summary["duration"] >= scenario.duration - 0.02,
+                "stop_reason": summary["stop_reason"],
+                "bad_frames": summary["bad_frames"],
+                "send_retries": summary["send_retries"],
+                **{k: v for k, v in figures.items() if k.endswith("_ms")},
+            }
+        )
+    return rows
+
+
+def format_fault_table(rows: list[dict[str, object]]) -> str:
+    def mm(value: object) -> str:
+        return "-" if value is None else f"{1000 * float(value):.1f}"  # type: ignore[arg-type]
+
+    lines = [
+        "| case | rms error [mm] | max error [mm] | safe stops | completed | note |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        notes = [str(row["stop_reason"])] if row["stop_reason"] else []
+        notes += [f"{k} {float(v):.0f}" for k, v in row.items() if k.endswith("_ms")]  # type: ignore[arg-type]
+        if row["bad_frames"]:
+            notes.append(f"bad frames {row['bad_frames']}")
+        if row["send_retries"]:
+            notes.append(f"send retries {row['send_retries']}")
+        lines.append(
+            f"| {row['case']} | {mm(row['rms_position_error'])} | {mm(row['max_position_error'])} "
+            f"| {row['safe_stops']} | {'yes' if row['completed'] else 'no'} | {'; '.join(notes)} |"
+        )
+    return "\n".join(lines)
