@@ -18,7 +18,18 @@ from controller.node import ControllerNode, NodeState
 from deploy.bus.buses import LoopbackServer, TappedBus, open_bus
 from deploy.bus.faults import NodeFaults
 from deploy.bus.faults import wrap as wrap_faults
-from deploy.pacing import COLLECT_EVERY, LoopTiming, Terminated, lock_memory, paced_loop, paced_steps, quiet_collector, termination_as_interrupt, use_realtime_priority
+from deploy.pacing import (
+    COLLECT_EVERY,
+    LoopTiming,
+    Terminated,
+    lock_memory,
+    paced_loop,
+    paced_steps,
+    quiet_collector,
+    restore_priority,
+    termination_as_interrupt,
+    use_realtime_priority,
+)
 from deploy.record.columns import NODE_COLUMNS
 from deploy.operator import close_channels, serve_channels_until, start_channels
 from deploy.record.outputs import RunDirectory
@@ -88,7 +99,8 @@ def run_controller(
     for channel_object in channels:
         if hasattr(channel_object, "url"):
             announce(f"operator channel on {channel_object.url}")
-    realtime_priority = use_realtime_priority(scenario.controller.realtime_priority) is not None
+    previous_scheduler = use_realtime_priority(scenario.controller.realtime_priority)
+    realtime_priority = previous_scheduler is not None
     memory_locked = lock_memory()
     timing = LoopTiming()
     start = time.monotonic() if start_at is None else start_at
@@ -130,6 +142,9 @@ def run_controller(
                 stop_for(f"error: {exc}")
                 raise
     finally:
+        # The loop is over: what remains (the recorder's last writes, the merge) is no longer
+        # real-time work, and a caller's later processes must not inherit SCHED_FIFO.
+        restore_priority(previous_scheduler)
         close_channels(channels)
         bus.shutdown()
         wall = time.perf_counter() - started

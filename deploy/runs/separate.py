@@ -84,15 +84,7 @@ def run_processes(
         controller.wait(timeout=10)
         raise
     finally:
-        faults = scenario.faults
-        if faults is not None and faults.controller_stop_at is not None:
-            # A controller that died: the drives go on until their watchdogs have stopped them.
-            time.sleep((scenario.drive.watchdog_timeout or 0.0) + SETTLE_AFTER_STOP)
-        firmware.send_signal(signal.SIGTERM)
-        try:
-            firmware.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            firmware.kill()
+        _end_drives(scenario, firmware)
         notifier.stop()
         logger_bus.shutdown()
         bus_log.close()
@@ -168,15 +160,7 @@ def run_realtime(
     except KeyboardInterrupt as exc:
         interrupted = exc  # the controller stopped the robot: merge what was recorded
     finally:
-        faults = scenario.faults
-        if faults is not None and faults.controller_stop_at is not None:
-            time.sleep((scenario.drive.watchdog_timeout or 0.0) + SETTLE_AFTER_STOP)
-        firmware.send_signal(signal.SIGTERM)
-        try:
-            firmware.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            firmware.kill()
-            firmware.wait()
+        _end_drives(scenario, firmware)
     wall = time.perf_counter() - started
     node_summary = json.loads(out.file(CONTROLLER_SUMMARY).read_text())
     # The bus as the controller saw it (its can.log): the bits it sent and received.
@@ -191,6 +175,20 @@ def run_realtime(
     if interrupted is not None:
         raise interrupted
     return summary
+
+
+def _end_drives(scenario: config.Scenario, firmware: subprocess.Popen[Any]) -> None:
+    """End the simulated drives' process once the controller is done (SIGTERM, then kill)."""
+    faults = scenario.faults
+    if faults is not None and faults.controller_stop_at is not None:
+        # A controller that died: the drives go on until their watchdogs have stopped them.
+        time.sleep((scenario.drive.watchdog_timeout or 0.0) + SETTLE_AFTER_STOP)
+    firmware.send_signal(signal.SIGTERM)
+    try:
+        firmware.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        firmware.kill()
+        firmware.wait()
 
 
 def _announced(process: subprocess.Popen[str], prefix: str, timeout: float = 30.0) -> str:

@@ -23,15 +23,15 @@ from controller.form import ModelForm
 from controller.generic import compile_system
 from controller.law import UnifiedLaw
 from controller.models import MecanumModel, mecanum_point, mecanum_symbolic
-from controller.node import ControllerNode, NodeState
 from controller.setup import build_supervisor, mecanum_gains
 from controller.supervisor import ModeController
 from controller.trajectories import Reference
 from deploy.bus.buses import open_bus, unique_channel
 from deploy.runs.lockstep import InProcessRun
+from deploy.tools.node_timing import time_node_periods
 from mecanum import config
-from mecanum.kinematics import WHEELS, wrap_angle
-from mecanum.protocol import AxisState, Codec, Command, frame_bits
+from mecanum.kinematics import wrap_angle
+from mecanum.protocol import frame_bits
 
 Timer = Callable[[], int]
 
@@ -118,42 +118,12 @@ def bench_node_period(scenario: config.Scenario, periods: int) -> dict[str, Any]
     """ControllerNode.step with four fresh encoder frames each period, over a virtual bus."""
     channel = unique_channel("bench")
     node_bus, drive_bus = open_bus("virtual", channel), open_bus("virtual", channel)
-    codec = Codec()
-    node = ControllerNode(scenario, node_bus, codec)
-    for view in node.drives.values():
-        view.heartbeat_at, view.state = 0.0, int(AxisState.CLOSED_LOOP_CONTROL)
-    node.state = NodeState.RUNNING
-    nodes = [scenario.robot.node_id(w) for w in WHEELS]
-    samples = np.empty(periods, dtype=np.int64)
-    clock = time.perf_counter_ns
     try:
-        for k in range(periods):
-            t = k * scenario.period
-            for view in node.drives.values():
-                view.heartbeat_at = t
-            for n in nodes:
-                position = 0.01 * k
-                drive_bus.send(
-                    codec.encode(
-                        Command.GET_ENCODER_ESTIMATES,
-                        n,
-                        {"Pos_Estimate": position, "Vel_Estimate": 1.0},
-                    )
-                )
-            start = clock()
-            node.step(t)
-            samples[k] = clock() - start
-            while drive_bus.recv(timeout=0.0) is not None:
-                pass
+        samples, node = time_node_periods(scenario, node_bus, drive_bus, periods)
     finally:
         node_bus.shutdown()
         drive_bus.shutdown()
-    result: dict[str, Any] = {
-        **_stats(samples),
-        "periods": periods,
-        "stop_reason": node.stop_reason,
-    }
-    return result
+    return {**_stats(samples), "periods": periods, "stop_reason": node.stop_reason}
 
 
 def _at_rate(

@@ -9,13 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from controller.node import ControllerNode, NodeState
 from deploy.bus.buses import open_bus
 from deploy.slcan.bridge import SlcanAdapterServer
 from deploy.slcan.host import SerialLineBus
+from deploy.tools.node_timing import time_node_periods
 from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.protocol import AxisState, Codec, Command, frame_bits
+from mecanum.protocol import Codec, Command, frame_bits
 
 BITRATE = 1_000_000
 
@@ -68,30 +67,16 @@ def bench_node_period(scenario: config.Scenario, periods: int) -> dict[str, Any]
     node_bus = open_bus("slcan", server.url, bitrate=BITRATE)
     drive_bus = open_bus("virtual", server.channel)
     assert isinstance(node_bus, SerialLineBus)
-    codec = Codec()
-    node = ControllerNode(scenario, node_bus, codec)
-    for view in node.drives.values():
-        view.heartbeat_at, view.state = 0.0, int(AxisState.CLOSED_LOOP_CONTROL)
-    node.state = NodeState.RUNNING
-    nodes = [scenario.robot.node_id(w) for w in WHEELS]
-    samples = np.empty(periods, dtype=np.int64)
-    clock = time.perf_counter_ns
+
+    def arrived(count: int) -> None:
+        deadline = time.monotonic() + 1.0
+        while node_bus._frames.qsize() < count and time.monotonic() < deadline:
+            time.sleep(0.0001)
+
     try:
-        for k in range(periods):
-            t = k * scenario.period
-            for view in node.drives.values():
-                view.heartbeat_at = t
-            for n in nodes:
-                signals = {"Pos_Estimate": 0.01 * k, "Vel_Estimate": 1.0}
-                drive_bus.send(codec.encode(Command.GET_ENCODER_ESTIMATES, n, signals))
-            deadline = time.monotonic() + 1.0
-            while node_bus._frames.qsize() < len(nodes) and time.monotonic() < deadline:
-                time.sleep(0.0001)
-            start = clock()
-            node.step(t)
-            samples[k] = clock() - start
-            while drive_bus.recv(timeout=0.002) is not None:
-                pass
+        samples, node = time_node_periods(
+            scenario, node_bus, drive_bus, periods, arrived, drain_timeout=0.002
+        )
     finally:
         node_bus.shutdown()
         drive_bus.shutdown()

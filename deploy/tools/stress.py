@@ -24,12 +24,20 @@ DISK_CHUNK = 1 << 20
 """Bytes written (then fsync'ed) per disk stressor write."""
 
 
+def _ordinary() -> None:
+    """A stressor is an ordinary process, whatever the policy of the one that started it."""
+    if hasattr(os, "sched_setscheduler"):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def _spin() -> None:
+    _ordinary()
     while True:
         pass
 
 
 def _disk(directory: str) -> None:
+    _ordinary()
     chunk = os.urandom(DISK_CHUNK)
     with open(os.path.join(directory, "stress.bin"), "wb") as handle:
         while True:
@@ -61,6 +69,7 @@ def _flood_client(url: str, stop: threading.Event, counts: dict[str, int]) -> No
 def _flood(url: str, conn: Any) -> None:
     """The operator flood: FLOOD_CLIENTS clients in one process, reconnecting when dropped;
     on a word from ``conn`` it stops and answers with its counts."""
+    _ordinary()
     counts = {"answers": 0, "errors": 0, "reconnects": 0}
     halt = threading.Event()
     clients = [
