@@ -29,6 +29,9 @@ log = logging.getLogger(__name__)
 MAX_LINE = 256
 LINES_PER_PERIOD = 10
 """Lines a real-time loop answers in one idle wait; a flood waits for the next periods."""
+SERVE_GUARD = 0.0008
+"""The last part of an idle wait in which no client is served [s]: a batch of answers (a few
+tens of us each) must not make the next period start late."""
 RATE_LIMIT = 50.0
 """Lines per second one client may send (burst: twice that); a flood is disconnected."""
 DEFAULT_URL = "tcp://127.0.0.1:7700"
@@ -175,7 +178,8 @@ class OperatorServer:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            if left <= 0:
+            if left <= 0 or remaining <= SERVE_GUARD:
+                # A line answered now could end after the deadline: the loop's time comes first.
                 time.sleep(remaining)
                 return
             if self._backlog:
