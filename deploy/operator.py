@@ -186,7 +186,9 @@ class OperatorServer:
                 events = [(self.selector.get_key(c.sock), 0) for c in list(self._backlog)]
                 self._backlog.clear()
             else:
-                events = self.selector.select(timeout=remaining)
+                # epoll counts whole milliseconds, rounded up: wait that much less, and let the
+                # sleep above (to the microsecond) take the loop to its deadline.
+                events = self.selector.select(timeout=max(0.0, remaining - SERVE_GUARD - 0.001))
             for key, _ in events:
                 if key.fileobj is self.listener:
                     self._accept()
