@@ -12,6 +12,7 @@ from __future__ import annotations
 import hmac
 import json
 import logging
+import math
 import selectors
 import socket
 import threading
@@ -186,9 +187,13 @@ class OperatorServer:
                 events = [(self.selector.get_key(c.sock), 0) for c in list(self._backlog)]
                 self._backlog.clear()
             else:
-                # epoll counts whole milliseconds, rounded up: wait that much less, and let the
-                # sleep above (to the microsecond) take the loop to its deadline.
-                events = self.selector.select(timeout=max(0.0, remaining - SERVE_GUARD - 0.001))
+                # epoll counts whole milliseconds and rounds a timeout up: wait whole
+                # milliseconds only, and let a sleep (to the microsecond) end the wait.
+                whole_ms = math.floor((remaining - SERVE_GUARD) * 1000.0) / 1000.0
+                if whole_ms <= 0:
+                    time.sleep(remaining)
+                    return
+                events = self.selector.select(timeout=whole_ms)
             for key, _ in events:
                 if key.fileobj is self.listener:
                     self._accept()
