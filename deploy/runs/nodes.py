@@ -199,15 +199,16 @@ def run_firmware(
     ``serve``: the drives host the bus themselves, a python-can-remote server on 127.0.0.1
     (its URL is handed to ``serve``), as a CAN adapter would be hardware beside the drives.
     """
+    # The simulated drives stand for hardware: in real time they get the controller's priority,
+    # first, so that the threads of the bus server they host inherit it.
+    use_realtime_priority(scenario.controller.realtime_priority)
+    lock_memory()
     server = None
     if serve is not None:
         server = LoopbackServer()
         interface, channel = "virtual", server.channel
     clock = {"t": 0.0}
     bus = wrap_faults(open_bus(interface, channel), scenario.faults, lambda: clock["t"], "firmware")
-    # The simulated drives stand for hardware: in real time they get the controller's priority.
-    use_realtime_priority(scenario.controller.realtime_priority)
-    lock_memory()
     if server is not None and serve is not None:
         serve(server.url)
     node_faults = NodeFaults(scenario.faults)
