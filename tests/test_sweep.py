@@ -301,8 +301,10 @@ def test_a_hil_campaign_keeps_its_runs_and_records_safe_stops(tmp_path):
     assert figures["stopped"] == 2 and figures["failures"] == 0 and figures["workers"] == 2
 
 
-def test_ctrl_c_keeps_the_finished_rows(tmp_path, grid_plan, one_worker):
-    path = write_sweep(tmp_path, GRID)
+def test_ctrl_c_keeps_the_finished_rows(tmp_path):
+    # 40 runs of about 0.3 s: Ctrl-C comes after the second, long before the last, even when
+    # this test's own process waits seconds for a core on a loaded machine.
+    path = write_sweep(tmp_path, {"noise.seed": {"range": [1, 41]}})
     out = tmp_path / "out"
     command = [str(BIN / "mecanum-hil"), "sweep", str(path), "--out", str(out), "--workers", "1",
                "--keep-runs"]  # fmt: skip
@@ -324,11 +326,12 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, grid_plan, one_worker):
     _, rows = campaign.read_results(out / campaign.RESULTS)
     # Two runs had written their directories; the second's result may not have reached the
     # campaign when Ctrl-C came, the first's had.
-    assert 1 <= len(rows) == figures["finished"] < 8, (len(rows), figures)
-    expected = table(grid_plan, one_worker.rows)
-    for row in rows:
-        want = expected[int(row["run"])]
-        assert float(row["rms_position_error"]) == want["rms_position_error"]
+    assert 1 <= len(rows) == figures["finished"] < 40, (len(rows), figures)
+    for row in rows:  # each kept row is its run's own summary
+        summary = json.loads(
+            (out / campaign.RUNS / f"{int(row['run']):04d}" / "summary.json").read_text()
+        )
+        assert float(row["rms_position_error"]) == summary["rms_position_error"]
     assert group_ends(process.pid, within=30.0)  # nothing of the campaign is left running
 
 
