@@ -308,7 +308,15 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     out = tmp_path / "out"
     command = [str(BIN / "mecanum-hil"), "sweep", str(path), "--out", str(out), "--workers", "1",
                "--keep-runs"]  # fmt: skip
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # As a terminal's foreground job: SIGINT at its default even if this test runs in a job
+    # started in the background by a shell, which ignores SIGINT for all its children.
+    process = subprocess.Popen(
+        command,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 120
         while len(list(out.glob("runs/*/summary.json"))) < 2 and time.monotonic() < deadline:
