@@ -11,8 +11,11 @@ Viewers are started only on request, bound to 127.0.0.1, with rerun's analytics 
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -113,8 +116,10 @@ class Viewer:
             command += ["--serve-web", "--web-viewer-port", str(web_port)]
         # rerun-sdk's own executable, arguments built here: no shell, no outside input.
         quiet = subprocess.DEVNULL
+        # A group of its own: the rerun command is a wrapper whose viewer is its child, and a
+        # viewer left behind keeps its ports.
         self.process: subprocess.Popen[bytes] | None = subprocess.Popen(  # noqa: S603
-            command, stdout=quiet, stderr=quiet
+            command, stdout=quiet, stderr=quiet, start_new_session=True
         )
         self.grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
         deadline = time.monotonic() + 15.0
@@ -133,12 +138,17 @@ class Viewer:
             self.url = self.grpc_url
 
     def close(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
+        """Stop the viewer and everything it started (its process group)."""
+        if self.process is None:
+            return
+        group = self.process.pid
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(group, signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.process.wait(timeout=5)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(group, signal.SIGKILL)  # what is left of the group, if anything
+        self.process.wait(timeout=5)
         self.process = None
 
 
