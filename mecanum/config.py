@@ -7,8 +7,9 @@ the bad value, e.g. ``circle.yaml: trajectory.position.radius = -8.0: must be > 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
 from pydantic import (
@@ -560,18 +561,29 @@ def _describe(error: Any, data: Any) -> str:
     return f"{path} = {error['input']!r}: {message}"
 
 
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+def validate_model(
+    model: type[ModelT], data: Any, source: str, describe: Callable[[Any], str]
+) -> ModelT:
+    """Validate a parsed mapping into ``model``, or raise a one-line ConfigError whose text
+    ``describe`` makes from the first of pydantic's errors (the others are counted)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of keys at the top level")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ConfigError(f"{source}: {describe(errors[0])}{more}") from None
+
+
 def validate(data: Any, source: str = "config") -> Scenario:
     """Validate parsed YAML data into a :class:`Scenario`, or raise a one-line ConfigError."""
     if data is None:
         raise ConfigError(f"{source}: the file is empty")
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: expected a mapping of keys at the top level")
-    try:
-        return Scenario.model_validate(data)
-    except ValidationError as exc:
-        errors = exc.errors()
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ConfigError(f"{source}: {_describe(errors[0], data)}{more}") from None
+    return validate_model(Scenario, data, source, lambda error: _describe(error, data))
 
 
 def load(path: str | Path) -> Scenario:

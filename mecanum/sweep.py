@@ -233,14 +233,7 @@ def plan(sweep: Sweep, scenario_path: Path, base: dict[str, Any], source: str) -
 
 def validate(data: Any, source: str = "sweep") -> Sweep:
     """Validate parsed YAML into a :class:`Sweep`, or raise a one-line ConfigError."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: expected a mapping of keys at the top level")
-    try:
-        return Sweep.model_validate(data)
-    except ValidationError as exc:
-        errors = exc.errors()
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ConfigError(f"{source}: {_describe(errors[0])}{more}") from None
+    return config.validate_model(Sweep, data, source, _describe)
 
 
 def _describe(error: Any) -> str:
