@@ -9,9 +9,15 @@ setpoint ramp (controller/drive_model.py). Each period the compensation
    speed's departure from the model's (a disturbance the encoders saw, held);
 2. gives the law the state it will act on: the pose at t + L, and the velocities (v1, v2)
    corrected by that departure;
-3. feeds the lag forward: command = w + T w', with w the wheel speeds of the law's (v1, v2, u3)
-   and w' those of its accelerations (u1, u2, u3'), T = h / (1 - exp(-h / tau)) so that the
-   wheel is on the law's ramp at the end of each held period.
+3. evaluates the law at the middle of the period its input will be held: the state is carried
+   half a period further under the input held last (the law's own model). A held input then
+   follows the continuous law to second order in h; taken at the start of the period, one order
+   less (1.7 mm against 0.5 mm RMS after two switches at 100 Hz, offline, no drives);
+4. commands the wheels so that each covers, over the period, the angle of the law's motion:
+   the ramp of (v1 + u1 s, v2 + u2 s) with the yaw rate u3 held, seen as a ramp of slope u3'
+   through the periods' midpoints, through inverse kinematics (drive_model.RampFollower: a
+   lagging wheel covers the ramp's angle a constant delay behind it, and ends each period there
+   whatever speed it started at).
 
 Pure: no bus, no clock; the node gives every time.
 """
@@ -20,9 +26,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
-from controller.drive_model import DriveModel, DriveParams, feedforward_horizon
+from controller.drive_model import DriveModel, DriveParams, ramp_follower
 from mecanum.kinematics import Geometry, forward
 
 Quad = tuple[float, float, float, float]
@@ -37,8 +43,7 @@ class Compensation:
         self.models = [DriveModel(p) for p in params]
         self.period = period
         self.dead_time = params[0].dead_time
-        self.horizons = [feedforward_horizon(p.lag, period) for p in params]
-        self.catch_up = [_catch_up_gain(p.lag, period) for p in params]
+        self.followers = [ramp_follower(p.lag, period) for p in params]
         self._ahead: list[float] = [0.0] * len(params)
         """The model's wheel speeds [rad/s] when the next command takes effect."""
         self._history: deque[tuple[float, Quad, Quad]] = deque(maxlen=HISTORY)
@@ -114,21 +119,24 @@ class Compensation:
             offsets.append(offset)
         return shifts, offsets
 
-    def command(self, wheels: Sequence[float], accelerations: Sequence[float]) -> list[float]:
-        """The lag feed-forward w + T w' per wheel [rad/s]."""
-        return [w + h * a for w, a, h in zip(wheels, accelerations, self.horizons, strict=True)]
-
     def bounded_command(
-        self, wheels: Sequence[float], accelerations: Sequence[float], limit: float
+        self,
+        wheels: Sequence[float],
+        start: Sequence[float],
+        slopes: Sequence[float],
+        limit: float,
     ) -> tuple[Quad, bool]:
-        """:meth:`command` with its feed-forward part scaled so no wheel exceeds ``limit``.
+        """The wheel commands [rad/s] that cover the ramps ``start`` + ``slopes`` s over the
+        period, from the speeds the model predicts when they take effect.
 
-        ``wheels`` are within the limit already; returns the command and whether it was trimmed.
+        ``wheels``: the law's own wheel speeds, within ``limit`` already. Only what the
+        compensation adds to them is scaled, so that no wheel exceeds ``limit``; returns the
+        command and whether it was trimmed.
         """
         extra = [
-            h * a + g * (w - ahead)
-            for w, a, h, g, ahead in zip(
-                wheels, accelerations, self.horizons, self.catch_up, self._ahead, strict=True
+            follower.command(r0, a, ahead) - w
+            for follower, w, r0, a, ahead in zip(
+                self.followers, wheels, start, slopes, self._ahead, strict=True
             )
         ]
         scale = 1.0
@@ -162,12 +170,26 @@ class Compensation:
         return 0.0 if last is None else (u3 - last) / self.period
 
 
-def _catch_up_gain(lag: float, period: float) -> float:
-    """exp(-h / tau) / (1 - exp(-h / tau)): the share of a wheel's lag behind its command that a
-    held command must add to close it within one period (0 without lag)."""
-    if lag <= 0.0:
-        return 0.0
-    return math.exp(-period / lag) / -math.expm1(-period / lag)
+Dynamics = Callable[[float, Sequence[float], Sequence[float]], list[float]]
+
+
+def held_input_state(
+    dynamics: Dynamics, t: float, x: Sequence[float], u: Sequence[float], span: float
+) -> list[float]:
+    """The state ``span`` [s] after t under the input u held: one classical Runge-Kutta step.
+
+    ``dynamics`` is the model's f(t, x, u); over half a control period its error is far below
+    the encoders' resolution.
+    """
+    half = 0.5 * span
+    k1 = dynamics(t, x, u)
+    k2 = dynamics(t + half, [a + half * b for a, b in zip(x, k1, strict=True)], u)
+    k3 = dynamics(t + half, [a + half * b for a, b in zip(x, k2, strict=True)], u)
+    k4 = dynamics(t + span, [a + span * b for a, b in zip(x, k3, strict=True)], u)
+    return [
+        a + span / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+    ]
 
 
 def predicted_pose(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 
 @dataclass(frozen=True)
@@ -99,9 +100,35 @@ class DriveModel:
         return twin
 
 
-def feedforward_horizon(lag: float, period: float) -> float:
-    """T such that the command w + T w' held over one period brings a lagging wheel onto the ramp
-    w + w' s at the period's end: T = h / (1 - exp(-h / tau)) (h for no lag) [s]."""
+class RampFollower(NamedTuple):
+    """The held command that makes a lagging wheel cover a ramp, period after period.
+
+    A wheel of lag tau given one command c per period h cannot be on the ramp r0 + a s both at
+    every period's end and over the period (it is curved below c). What moves the robot is the
+    angle it covers, so the command is chosen for that: in steady state the wheel runs ``delay``
+    behind the ramp, and a wheel that starts at s0 ends the period exactly there,
+
+        c = (r0 + a (h - delay) - s0 (1 - gain)) / gain,   gain = 1 - exp(-h / tau),
+
+    with delay = h / gain - tau - h / 2, the one at which the angle covered is the ramp's,
+    r0 h + a h^2 / 2. No lag: gain 1, delay h / 2 (the ramp's midpoint speed, held).
+    """
+
+    gain: float
+    """The share of a command step a wheel reaches within one period."""
+    lead: float
+    """h - delay [s]: how far along the ramp the period's end speed is taken."""
+
+    def command(self, start: float, slope: float, speed: float) -> float:
+        """The command [rad/s] for the ramp ``start`` + ``slope`` s [rad/s, rad/s^2] from the
+        wheel's ``speed`` [rad/s] when the command takes effect."""
+        return (start + slope * self.lead - speed * (1.0 - self.gain)) / self.gain
+
+
+def ramp_follower(lag: float, period: float) -> RampFollower:
+    """The :class:`RampFollower` of a drive of time constant ``lag`` [s] at ``period`` [s]."""
     if lag <= 0.0:
-        return period
-    return period / -math.expm1(-period / lag)
+        return RampFollower(1.0, 0.5 * period)
+    gain = -math.expm1(-period / lag)
+    delay = period / gain - lag - 0.5 * period
+    return RampFollower(gain, period - delay)

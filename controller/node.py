@@ -23,7 +23,7 @@ from typing import Any
 import can
 
 from controller.columns import CONTROL_COLUMNS
-from controller.compensation import Compensation, predicted_pose
+from controller.compensation import Compensation, held_input_state, predicted_pose
 from controller.drive_model import DriveParams
 from controller.form import ModelForm, check_sigma
 from controller.odometry import Odometry
@@ -187,6 +187,9 @@ class ControllerNode:
         self._mode_override: int | None = None
         self._pause_requested = False
         self.compensation = build_compensation(scenario)
+        self._held: tuple[float, float, float] | None = None
+        """The input (u1, u2, u3) held over the last period, None before the first and after a
+        pause."""
 
     # -- operator interface (thread-safe) -------------------------------------------------
     def request_mode(self, sigma: int) -> None:
@@ -262,6 +265,7 @@ class ControllerNode:
         if pause:
             if self.state is NodeState.RUNNING:
                 self.v1 = self.v2 = 0.0
+                self._held = None
             self.state = NodeState.PAUSED
             self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
             return None
@@ -285,9 +289,14 @@ class ControllerNode:
         compensation, law_time, law_sample = self.compensation, tau, sample
         if compensation is not None:
             x = self._predicted_state(t, x)
-            if compensation.dead_time > 0.0:
-                law_time = tau + compensation.dead_time
-                law_sample = self.reference(law_time)
+            law_time = tau + compensation.dead_time
+            heading = x[2]
+            sample_time = law_time
+            if self._held is not None:
+                x = held_input_state(self.law.model.dynamics, law_time, x, self._held, 0.5 * h)
+                sample_time += 0.5 * h
+            if sample_time != tau:
+                law_sample = self.reference(sample_time)
 
         with self._lock:
             decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
@@ -303,13 +312,16 @@ class ControllerNode:
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
         if compensation is not None:
-            compensation.expect_heading(x[2] + u3 * h)
-            rates = inverse(self.geometry, u1, u2, compensation.yaw_acceleration(u3))
-            wheels, trimmed = compensation.bounded_command(wheels, rates, limit)
+            compensation.expect_heading(heading + u3 * h)
+            yaw_slope = compensation.yaw_acceleration(u3)
+            start = inverse(self.geometry, self.v1, self.v2, u3 - 0.5 * h * yaw_slope)
+            slopes = inverse(self.geometry, u1, u2, yaw_slope)
+            wheels, trimmed = compensation.bounded_command(wheels, start, slopes, limit)
             clipped = clipped or trimmed
         if clipped:
             self.counters.clipped_commands += 1
         self._send_wheels(wheels, t)
+        self._held = (u1, u2, u3)
         self._last_sigmas = (requested, decision.sigma, theta_ref[0])
         row = (
             tau, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref[0],

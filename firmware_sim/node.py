@@ -73,7 +73,7 @@ class FirmwareNode:
         if noise and spec is not None and spec.q > 0:
             process = noise_process(spec.model, spec.q, spec.k, spec.step, spec.seed)
             self.noise = VelocityDisturbance(process)
-        self.dt = drive.physics_step
+        self.dt = scenario.physics_step
         self.reboot_time = drive.reboot_time
         self.cyclic_every = {
             command: max(1, round(period / self.dt))

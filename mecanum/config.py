@@ -371,7 +371,11 @@ class Drive(Section):
         0.3, "How long a simulated drive is off the bus after a Reboot [s].", ge=0, le=60
     )
     physics_step: Real = _field(
-        0.002, "Integration step of the simulated axes and plant [s].", ge=1e-5, le=0.01
+        0.002,
+        "Largest integration step of the simulated axes and plant [s]; the step taken divides "
+        "the control period.",
+        ge=1e-5,
+        le=0.01,
     )
 
 
@@ -508,6 +512,15 @@ class Scenario(Section):
     def period(self) -> float:
         """Control period [s]."""
         return 1.0 / self.controller.rate_hz
+
+    @property
+    def physics_step(self) -> float:
+        """The simulated drives' integration step [s]: the largest not above
+        ``drive.physics_step`` that divides the control period, so that every command meets the
+        plant at the same point of a step (a 5 ms period on 2 ms steps alternates 2 and 3 steps
+        a command, and a lockstep run at 200 Hz tracked to 1.5 mm instead of 0.45 mm)."""
+        period = self.period
+        return period / math.ceil(period / self.drive.physics_step - 1e-9)
 
 
 MAX_FILE_SIZE = 1 << 20

@@ -14,6 +14,7 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
         assert step[name]["median"] > 0 and step[name]["p99"] >= step[name]["median"]
     node = results["node_period_us"]
     assert node["stop_reason"] is None and node["bus_time_us_1M"] == 8 * 135
+    assert node["running_periods"] == node["periods"]  # every timed period was one of control
     assert node["fraction_of_bus_time"] == node["median"] / 1080
     assert set(results["lockstep_realtime_factor"]) == {"100", "1000"}
     # Real-time figures depend on the machine's load: their presence is checked, not their values.

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.compensation import Compensation, predicted_pose
-from controller.drive_model import DriveModel, DriveParams, feedforward_horizon, respond
+from controller.drive_model import DriveModel, DriveParams, ramp_follower, respond
 from deploy.record.columns import HIL_COLUMNS
 from deploy.runs.lockstep import InProcessRun
 from mecanum import config
@@ -47,18 +47,30 @@ def test_dead_time_delays_the_response_exactly():
     assert model.speed == pytest.approx(1.0 - math.exp(-2.0), rel=1e-12)
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
-    lag=st.floats(0.001, 0.2),
+    lag=st.one_of(st.just(0.0), st.floats(0.0005, 0.2)),
     period=st.floats(0.001, 0.05),
     w0=st.floats(-50, 50),
     slope=st.floats(-500, 500),
+    other=st.floats(-50, 50),
 )
-def test_feedforward_puts_a_lagging_wheel_on_the_ramp_at_the_period_end(lag, period, w0, slope):
-    # a wheel on the ramp w0 + slope t, commanded w0 + T slope for one period, is on it again
-    command = w0 + feedforward_horizon(lag, period) * slope
-    end, _, _ = respond(w0, w0, command, DriveParams(lag, 0.0), period)
-    assert end == pytest.approx(w0 + slope * period, rel=1e-9, abs=1e-9)
+def test_a_lagging_wheel_covers_the_ramps_angle_a_constant_delay_behind_it(
+    lag, period, w0, slope, other
+):
+    follower = ramp_follower(lag, period)
+    delay = period - follower.lead
+    assert -1e-12 <= delay <= 0.5 * period + 1e-12  # h / 2 without lag
+    params = DriveParams(lag, 0.0)
+    # a wheel `delay` behind the ramp w0 + slope s, held at the command for one period, covers
+    # the ramp's angle and ends the period the same delay behind it
+    speed = w0 - slope * delay
+    end, _, angle = respond(speed, speed, follower.command(w0, slope, speed), params, period)
+    assert angle == pytest.approx(w0 * period + 0.5 * slope * period**2, rel=1e-9, abs=1e-8)
+    assert end == pytest.approx(w0 + slope * follower.lead, rel=1e-9, abs=1e-8)
+    # from any speed, it ends the period there
+    end, _, _ = respond(other, other, follower.command(w0, slope, other), params, period)
+    assert end == pytest.approx(w0 + slope * follower.lead, rel=1e-9, abs=1e-7)
 
 
 def test_prediction_carries_the_wheels_over_the_dead_time():
@@ -111,8 +123,8 @@ def test_compensation_cuts_the_error_over_the_bus():
     with_it, rows = lockstep_rms(short_data())
     without, _ = lockstep_rms(short_data(compensation=False))
     assert with_it["stop_reason"] is None and without["stop_reason"] is None
-    assert with_it["rms_position_error"] < 0.002
-    assert without["rms_position_error"] > 4 * with_it["rms_position_error"]
+    assert with_it["rms_position_error"] < 0.001
+    assert without["rms_position_error"] > 8 * with_it["rms_position_error"]
     assert with_it["clipped_commands"] <= 0.01 * len(rows)
 
 
@@ -122,8 +134,8 @@ def test_the_dead_time_is_predicted_over():
     predicted, _ = lockstep_rms(data)
     data["controller"]["dead_time"] = 0.0
     ignored, _ = lockstep_rms(data)
-    assert predicted["rms_position_error"] < 0.0025
-    assert ignored["rms_position_error"] > 2 * predicted["rms_position_error"]
+    assert predicted["rms_position_error"] < 0.001
+    assert ignored["rms_position_error"] > 8 * predicted["rms_position_error"]
 
 
 def test_the_paper_noise_over_the_bus_is_corrected_from_the_encoders():

@@ -164,6 +164,20 @@ def test_shipped_scenarios_validate():
         assert scenario.noise is not None and scenario.noise.q == 0.4 and scenario.noise.k == 0.1
 
 
+@pytest.mark.parametrize(
+    ("rate_hz", "largest", "expected"),
+    [(100, 0.002, 0.002), (200, 0.002, 0.005 / 3), (500, 0.002, 0.002), (30, 0.004, 1 / 270)],
+)
+def test_the_physics_step_divides_the_control_period(rate_hz, largest, expected):
+    scenario = config.validate(
+        scenario_data(controller={"rate_hz": rate_hz}, drive={"physics_step": largest})
+    )
+    assert scenario.physics_step == pytest.approx(expected, rel=1e-12)
+    assert scenario.period / scenario.physics_step == pytest.approx(
+        round(scenario.period / scenario.physics_step), abs=1e-9
+    )
+
+
 def test_console_script_reports_without_traceback(tmp_path):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
     result = subprocess.run(

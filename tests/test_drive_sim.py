@@ -53,7 +53,7 @@ class Host:
         )
 
     def run(self, seconds):
-        dt = self.scenario.drive.physics_step
+        dt = self.scenario.physics_step
         for _ in range(round(seconds / dt)):
             self.t += dt
             self.drives.step(self.t)

@@ -55,7 +55,7 @@ def drives_behind(adapter, scenario):
         node.step(t)
         return not stop.is_set()
 
-    tick = max(scenario.drive.physics_step, 0.001)
+    tick = max(scenario.physics_step, 0.001)
     thread = threading.Thread(target=paced_loop, args=(tick, time.monotonic(), step), daemon=True)
     thread.start()
     try:

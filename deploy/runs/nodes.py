@@ -218,8 +218,8 @@ def run_firmware(
     plant = csv.writer(plant_file) if plant_file else None
     if plant:
         plant.writerow(("t_node", "x_true", "y_true", "theta_true", "n1", "n2", "n3"))
-    sample_every = max(1, round(scenario.drive.encoder_period / scenario.drive.physics_step))
-    tick = max(scenario.drive.physics_step, 0.001)
+    sample_every = max(1, round(scenario.drive.encoder_period / scenario.physics_step))
+    tick = max(scenario.physics_step, 0.001)
 
     def step(t: float) -> bool:
         clock["t"] = t

@@ -123,7 +123,12 @@ def bench_node_period(scenario: config.Scenario, periods: int) -> dict[str, Any]
     finally:
         node_bus.shutdown()
         drive_bus.shutdown()
-    return {**_stats(samples), "periods": periods, "stop_reason": node.stop_reason}
+    return {
+        **_stats(samples),
+        "periods": periods,
+        "running_periods": node.running_steps,
+        "stop_reason": node.stop_reason,
+    }
 
 
 def _at_rate(

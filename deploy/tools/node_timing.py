@@ -29,7 +29,11 @@ def time_node_periods(
     timed, and what it sent is drained from ``drive_bus``. Returns the times [ns] and the node.
     """
     codec = Codec()
-    node = ControllerNode(scenario, node_bus, codec)
+    # Every timed period is one of control: a scenario that ended would time the stopped node.
+    longer = scenario.model_copy(
+        update={"duration": max(scenario.duration, periods * scenario.period + 1.0)}
+    )
+    node = ControllerNode(longer, node_bus, codec)
     for view in node.drives.values():
         view.heartbeat_at, view.state = 0.0, int(AxisState.CLOSED_LOOP_CONTROL)
     node.state = NodeState.RUNNING
