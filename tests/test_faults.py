@@ -13,6 +13,7 @@ from deploy.bus.buses import TappedBus, open_bus, unique_channel
 from deploy.bus.faults import FaultyBus
 from deploy.cli import main
 from deploy.record.metrics import RUN_SUMMARY_KEYS
+from deploy.record.outputs import RunDirectory
 from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from tests.conftest import LOADED_MACHINE, scenario_data
@@ -249,3 +250,22 @@ def test_filters_set_on_a_wrapper_apply_to_what_it_receives(wrapper):
     finally:
         sender.shutdown()
         bus.shutdown()
+
+
+def test_the_bus_log_holds_what_crossed_the_wire_never_a_dropped_frame(tmp_path):
+    # The session's chain: interface, then the bus log's tap, then the faults in front of the
+    # node, so a frame the faults dropped was sent by the node but never reached can.log.
+    data = scenario_data(
+        duration=3.0,
+        settle_time=1.0,
+        sigma={"initial": 0, "switches": []},
+        faults={"seed": 3, "drop_rate": 0.1},
+    )
+    out = RunDirectory(tmp_path / "run")
+    out.begin()
+    summary = InProcessRun(config.validate(data), out, noise=False, operator=False).run()
+    bus = summary["faults"]["bus"]
+    dropped = bus["to_drives"]["dropped"] + bus["to_host"]["dropped"]
+    assert dropped > 100
+    lines = (tmp_path / "run" / "can.log").read_text().splitlines()
+    assert len(lines) == summary["frames_tx"] - dropped

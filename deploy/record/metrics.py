@@ -52,7 +52,7 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "controller", "mode", "duration", "settle_time", "rms_position_error", "max_position_error",
     "peak_wheel_speed", "peak_yaw_rate", "max_v2_jump", "energy", "energy_measured", "switches",
     "frames_tx", "frames_rx", "bus_load", "clipped_commands", "send_retries", "bad_frames",
-    "foreign_frames",
+    "foreign_frames", "drive_refusals",
     "faults", "wall_time", "realtime_factor", "deadline_misses", "jitter_ms",
     "realtime_priority", "memory_locked", "recording_lost", "stop_reason", "stop_time",
     "ended_by", "stop_commanded_at", "idle_confirmed", "all_idle", "idle_latency", "error",

@@ -176,6 +176,8 @@ class Recorder:
         self.process.start()
         child.close()
         self._closed = False
+        self.figures: dict[str, int] = {}
+        """What the recorder reported at its close: bits logged, rows and frames lost."""
         if not self._conn.poll(STARTUP_TIMEOUT) or self._conn.recv() != "ready":
             self._abandon()
             raise MecanumHilError("the recorder process did not start")
@@ -212,7 +214,7 @@ class Recorder:
     ) -> dict[str, int]:
         """Let the recorder write what is left and close its files; returns its figures."""
         if self._closed:
-            return {}
+            return self.figures
         self._closed = True
         lost = self.lost
         figures: dict[str, int] = {}
@@ -224,7 +226,8 @@ class Recorder:
             log.error("the recorder ended before the run: %s", exc)
         self.process.join(timeout=10)
         self._abandon()
-        return {**figures, "lost_rows": lost["rows"], "lost_frames": lost["frames"]}
+        self.figures = {**figures, "lost_rows": lost["rows"], "lost_frames": lost["frames"]}
+        return self.figures
 
     def _abandon(self) -> None:
         if self.process.is_alive():

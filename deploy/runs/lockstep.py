@@ -11,26 +11,22 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
 from typing import Any
 
-import can
 import numpy as np
 
 from controller.node import ControllerNode, NodeState
-from deploy.pacing import Terminated, termination_as_interrupt
-from deploy.record.columns import HIL_COLUMNS
-from deploy.bus.buses import TappedBus, open_bus, unique_channel
+from deploy.bus.buses import Tap, unique_channel
 from deploy.bus.buslog import CAN_LOG, BusLog
 from deploy.bus.faults import DriveSnapshot, NodeFaults
-from deploy.bus.faults import wrap as wrap_faults
-from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.pacing import Terminated, termination_as_interrupt
+from deploy.record.columns import HIL_COLUMNS
 from deploy.record.outputs import BackgroundWriter, RunDirectory, TraceWriter
+from deploy.session import RunSession, controller_figures, firmware_figures
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
 log = logging.getLogger(__name__)
-
 
 
 class InProcessRun:
@@ -57,40 +53,45 @@ class InProcessRun:
         self.wall_time = 0.0
         self.mode = "lockstep"
         self.error: str | None = None
-        # Acquired in one order, released in reverse if any step fails (a busy operator port
-        # must not leave buses, files or SCHED_FIFO behind); close() releases them after a run.
-        with ExitStack() as undo:
-            self.bus_log = BusLog(out.file(CAN_LOG)) if out else None
-            if self.bus_log is not None:
-                undo.callback(self.bus_log.close)
-            faults = scenario.faults
-            clock = self._now
-            self.firmware_bus = wrap_faults(self._bus(to_host=True), faults, clock, "firmware")
-            undo.callback(self.firmware_bus.shutdown)
-            self.controller_bus = wrap_faults(self._bus(to_host=False), faults, clock, "controller")
-            undo.callback(self.controller_bus.shutdown)
-            self.node_faults = NodeFaults(faults)
+        # Acquired in one order and released in reverse by the session, also when a later
+        # step fails (a busy operator port must not leave buses, files or threads behind).
+        self.session = session = RunSession(scenario, out, self.mode)
+        try:
+            self.bus_log = session.acquire(BusLog(out.file(CAN_LOG)), BusLog.close) if out else None
+            self.firmware_end = session.node_bus(
+                "firmware", "virtual", self.channel, self._now, self._tap(to_host=True)
+            )
+            self.controller_end = session.node_bus(
+                "controller", "virtual", self.channel, self._now, self._tap(to_host=False)
+            )
+            self.firmware_bus = self.firmware_end.bus
+            self.controller_bus = self.controller_end.bus
+            self.node_faults = NodeFaults(scenario.faults)
             self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
             self.controller = ControllerNode(scenario, self.controller_bus)
-            self.channels = (
+            self.channels = session.acquire(
                 start_channels(self.controller, scenario.operator, operator_port)
                 if operator
-                else []
+                else [],
+                close_channels,
             )
-            undo.callback(close_channels, self.channels)
-            self.trace: TraceWriter | None = out.trace_writer(HIL_COLUMNS) if out else None
-            if self.trace is not None:
-                undo.callback(self.trace.close)
+            self.trace: TraceWriter | None = (
+                session.acquire(out.trace_writer(HIL_COLUMNS), TraceWriter.close) if out else None
+            )
             self.telemetry = None
             if out is not None:
                 from deploy.record.telemetry import RECORDING, Telemetry
 
-                self.telemetry = Telemetry(
-                    out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"
+                self.telemetry = session.acquire(
+                    Telemetry(out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"),
+                    self._close_telemetry,
                 )
             sinks = [sink for sink in (self.trace, self.telemetry) if sink is not None]
-            self.writer = BackgroundWriter(sinks)
-            undo.pop_all()
+            # Drained before the files it writes close (released first: acquired last).
+            self.writer = session.acquire(BackgroundWriter(sinks), BackgroundWriter.drain)
+        except BaseException:
+            session.close()
+            raise
         self._closed = False
 
     @property
@@ -100,16 +101,17 @@ class InProcessRun:
                 return str(channel.url)
         return None
 
-    def _bus(self, to_host: bool) -> can.BusABC:
-        """A node's end of the virtual bus; with a bus log, what it sends is logged.
-
-        ``to_host``: the drives' end, whose frames the host receives (R in can.log).
-        """
-        bus = open_bus("virtual", self.channel)
+    def _tap(self, to_host: bool) -> Tap | None:
+        """What a node's end sends goes to can.log (``to_host``: the drives' end, R there)."""
         bus_log = self.bus_log
         if bus_log is None:
-            return bus
-        return TappedBus(bus, lambda message: bus_log.record(message, self.clock, rx=to_host))
+            return None
+        return lambda message: bus_log.record(message, self.clock, rx=to_host)
+
+    def _close_telemetry(self, telemetry: Any) -> None:
+        controller = self.controller
+        telemetry.events(controller.supervisor.events, controller.stop_reason, controller.tau)
+        telemetry.close()
 
     def _now(self) -> float:
         return self.clock
@@ -199,83 +201,32 @@ class InProcessRun:
             log.error("while waiting for the drives to report IDLE: %s", exc)
 
     def summary(self) -> dict[str, Any]:
-        scenario = self.scenario
-        summary: dict[str, Any] = {"controller": "unified", "mode": self.mode}
-        if self.rows:
-            trace = np.array(self.rows)
-            summary.update(
-                summarize(
-                    scenario, trace, self.controller.supervisor.events, None, HIL_COLUMNS, "_true"
-                )
-            )
-        else:
-            summary.update({"duration": 0.0, "switches": []})
-        counters = self.controller.counters
-        simulated = self.controller.tau
-        if self.scenario.faults is not None:
-            buses = {"to_drives": self.controller_bus, "to_host": self.firmware_bus}
-            summary["faults"] = {
-                "bus": {name: dict(getattr(bus, "counts", {})) for name, bus in buses.items()},
-                **self.node_faults.figures(
-                    self.controller.last_command_at, self.controller.stop_time
-                ),
-            }
-        bits = self.bus_log.bits if self.bus_log else 0
-        elapsed = self.clock if self.clock > 0 else float("nan")
-        summary.update(
-            {
-                "frames_tx": counters.frames_tx + self.firmware.frames_tx,
-                "frames_rx": counters.frames_rx + self.firmware.frames_rx,
-                "bus_load": bits / (elapsed * scenario.bus.bitrate)
-                if bits and elapsed > 0
-                else 0.0,
-                "clipped_commands": counters.clipped_commands,
-                "send_retries": counters.send_retries,
-                "bad_frames": dict(counters.bad_frames + self.firmware.bad_frames),
-                "foreign_frames": dict(counters.foreign_frames),
-                "drive_refusals": dict(self.firmware.refused),
-                "energy_measured": self.controller.measured_energy,
-                "wall_time": self.wall_time,
-                "realtime_factor": realtime_factor(simulated, self.wall_time),
-                "stop_reason": self.controller.stop_reason,
-                "stop_time": self.controller.stop_time,
-                **self.controller.shutdown_figures(),
-                "error": self.error,
-                "pids": {"controller": os.getpid(), "firmware": os.getpid()},
-                "operator_refused": sum(getattr(c, "refused", 0) for c in self.channels),
-            }
+        controller, firmware = self.controller, self.firmware
+        figures = controller_figures(
+            controller,
+            self.controller_end,
+            sum(getattr(c, "refused", 0) for c in self.channels),
         )
-        return complete_run_summary(summary)
+        figures["error"] = self.error
+        return self.session.summary(
+            np.array(self.rows) if self.rows else np.empty((0, len(HIL_COLUMNS))),
+            controller.supervisor.events,
+            figures,
+            firmware_figures(firmware, self.firmware_end),
+            wall=self.wall_time,
+            pids={"controller": os.getpid(), "firmware": os.getpid()},
+            bus_bits=self.bus_log.bits if self.bus_log else 0,
+            node_faults=self.node_faults.figures(controller.last_command_at, controller.stop_time),
+            elapsed=self.clock,
+        )
 
     def close(self) -> dict[str, Any]:
         """Flush and close every output; write summary.json. Safe to call twice."""
         if self._closed:
             return self.summary()
         self._closed = True
-        from deploy.operator import close_channels
-
-        close_channels(self.channels)
-        self.writer.drain()
-        if self.trace is not None:
-            self.trace.close()
-        if self.bus_log is not None:
-            self.bus_log.close()
-        if self.telemetry is not None:
-            controller = self.controller
-            self.telemetry.events(
-                controller.supervisor.events, controller.stop_reason, controller.tau
-            )
-            self.telemetry.close()
-        for bus in (self.controller_bus, self.firmware_bus):
-            bus.shutdown()
+        self.session.close()
         summary = self.summary()
-        if self.out is not None:
-            if self.rows:
-                from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-                from deploy.record.outputs import FIGURE
-
-                rows = np.array(self.rows)
-                save_paper_figure(HIL_COLUMNS, rows, self.out.file(FIGURE), "HIL run")
-                save_noise_figure(HIL_COLUMNS, rows, self.out.file(NOISE_FIGURE), "HIL run")
-            self.out.write_summary(summary)
+        trace = np.array(self.rows) if self.rows else np.empty((0, len(HIL_COLUMNS)))
+        self.session.finish(trace, summary, "HIL run")
         return summary

@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from controller.node import ControllerNode, NodeState
-from deploy.bus.buses import LoopbackServer, TappedBus, open_bus
+from deploy.bus.buses import LoopbackServer
 from deploy.bus.faults import NodeFaults
-from deploy.bus.faults import wrap as wrap_faults
 from deploy.pacing import (
     COLLECT_EVERY,
     LoopTiming,
@@ -33,6 +32,7 @@ from deploy.pacing import (
 from deploy.record.columns import NODE_COLUMNS
 from deploy.operator import close_channels, serve_channels_until, start_channels
 from deploy.record.outputs import RunDirectory
+from deploy.session import RunSession, controller_figures, firmware_figures
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
@@ -67,35 +67,48 @@ def run_controller(
     """
     from deploy.record.recorder import Recorder
 
-    recorder = Recorder(
-        out.path,
-        scenario,
-        NODE_COLUMNS,
-        "controller",
-        bus_log=bus_log,
-        recording=recording,
-        trace_name=trace_name,
-    )
+    session = RunSession(scenario, out, "controller")
     clock = {"t": 0.0}
-    faulty = wrap_faults(
-        open_bus(interface, channel, bitrate=scenario.bus.bitrate),
-        scenario.faults,
-        lambda: clock["t"],
-        "controller",
-    )
-    node_faults = NodeFaults(scenario.faults)
-    bus = TappedBus(
-        faulty,
-        on_send=lambda m: recorder.frame(m, clock["t"], rx=False),
-        on_recv=lambda m: recorder.frame(m, clock["t"], rx=True),
-    )
-    node = ControllerNode(scenario, bus)
+    held: dict[str, ControllerNode] = {}
+
+    def close_recorder(recorder: Recorder) -> None:
+        """The recorder's last writes: the switch events and the stop, once the node ran."""
+        if "node" in held:
+            node = held["node"]
+            recorder.close(node.supervisor.events, node.stop_reason, node.tau)
+        else:
+            recorder.close()
+
     try:
-        channels = start_channels(node, scenario.operator, operator_port, threaded=False)
+        recorder = session.acquire(
+            Recorder(
+                out.path,
+                scenario,
+                NODE_COLUMNS,
+                "controller",
+                bus_log=bus_log,
+                recording=recording,
+                trace_name=trace_name,
+            ),
+            close_recorder,
+        )
+        end = session.node_bus(
+            "controller",
+            interface,
+            channel,
+            lambda: clock["t"],
+            on_send=lambda m: recorder.frame(m, clock["t"], rx=False),
+            on_recv=lambda m: recorder.frame(m, clock["t"], rx=True),
+        )
+        node = held["node"] = ControllerNode(scenario, end.bus)
+        channels = session.acquire(
+            start_channels(node, scenario.operator, operator_port, threaded=False),
+            close_channels,
+        )
     except BaseException:
-        bus.shutdown()
-        recorder.close()
+        session.close()
         raise
+    node_faults = NodeFaults(scenario.faults)
     for channel_object in channels:
         if hasattr(channel_object, "url"):
             announce(f"operator channel on {channel_object.url}")
@@ -145,34 +158,19 @@ def run_controller(
         # The loop is over: what remains (the recorder's last writes, the merge) is no longer
         # real-time work, and a caller's later processes must not inherit SCHED_FIFO.
         restore_priority(previous_scheduler)
-        close_channels(channels)
-        bus.shutdown()
         wall = time.perf_counter() - started
-        recorded = recorder.close(node.supervisor.events, node.stop_reason, node.tau)
-        counters = node.counters
+        session.close()
+        recorded = recorder.figures
         summary = {
-            "frames_tx": counters.frames_tx,
-            "frames_rx": counters.frames_rx,
-            "clipped_commands": counters.clipped_commands,
-            "send_retries": counters.send_retries,
-            "bad_frames": dict(counters.bad_frames),
-            "fault_counts": dict(getattr(faulty, "counts", {})),
+            **controller_figures(node, end, sum(getattr(c, "refused", 0) for c in channels)),
             **node_faults.figures(node.last_command_at, node.stop_time),
             "bus_bits": recorded.get("bits", 0),
             "recording_lost": {
                 "rows": recorded.get("lost_rows", 0),
                 "frames": recorded.get("lost_frames", 0),
             },
-            "foreign_frames": dict(counters.foreign_frames),
-            "energy_measured": node.measured_energy,
             "wall_time": wall,
-            "simulated": node.tau,
-            "stop_reason": node.stop_reason,
-            "stop_time": node.stop_time,
-            **node.shutdown_figures(),
-            "events": [e.as_dict() for e in node.supervisor.events],
             "interrupted": interrupted,
-            "operator_refused": sum(getattr(c, "refused", 0) for c in channels),
             "realtime_priority": realtime_priority,
             "memory_locked": memory_locked,
             **timing.figures(),
@@ -203,16 +201,20 @@ def run_firmware(
     # first, so that the threads of the bus server they host inherit it.
     use_realtime_priority(scenario.controller.realtime_priority)
     lock_memory()
-    server = None
-    if serve is not None:
-        server = LoopbackServer()
-        interface, channel = "virtual", server.channel
+    session = RunSession(scenario, out, "firmware")
     clock = {"t": 0.0}
-    bus = wrap_faults(open_bus(interface, channel), scenario.faults, lambda: clock["t"], "firmware")
-    if server is not None and serve is not None:
-        serve(server.url)
+    try:
+        if serve is not None:
+            server = session.acquire(LoopbackServer(), LoopbackServer.close)
+            interface, channel = "virtual", server.channel
+        end = session.node_bus("firmware", interface, channel, lambda: clock["t"])
+        if serve is not None:
+            serve(server.url)
+    except BaseException:
+        session.close()
+        raise
     node_faults = NodeFaults(scenario.faults)
-    node = FirmwareNode(scenario, bus, noise=noise)
+    node = FirmwareNode(scenario, end.bus, noise=noise)
     start = time.monotonic() if start_at is None else start_at
     plant_file = out.file(PLANT_TRACE).open("w", newline="") if out else None
     plant = csv.writer(plant_file) if plant_file else None
@@ -238,15 +240,10 @@ def run_firmware(
     finally:
         if plant_file is not None:
             plant_file.close()
-        bus.shutdown()
-        if server is not None:
-            server.close()
+        session.close()
         if out is not None:
             figures = {
-                "frames_tx": node.frames_tx,
-                "frames_rx": node.frames_rx,
-                "bad_frames": dict(node.bad_frames),
-                "fault_counts": dict(getattr(bus, "counts", {})),
+                **firmware_figures(node, end),
                 "firmware_stopped_at": node_faults.firmware_stopped_at,
             }
             out.file(FIRMWARE_SUMMARY).write_text(json.dumps(figures, indent=2) + "\n")

@@ -13,7 +13,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,14 +21,20 @@ from typing import Any
 import can
 import numpy as np
 
-from controller.node import SHUTDOWN_KEYS
 from deploy.bus.buses import LoopbackServer, open_bus
 from deploy.bus.buslog import CAN_LOG, BusLog
 from deploy.bus.faults import SETTLE_AFTER_STOP
 from deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS
-from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
-from deploy.runs.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, FIRMWARE_SUMMARY, NODE_FAULT_KEYS, PLANT_TRACE, read_plant, run_controller
-from deploy.record.outputs import FIGURE, RunDirectory, read_trace
+from deploy.record.outputs import RunDirectory, read_trace
+from deploy.runs.nodes import (
+    CONTROLLER_SUMMARY,
+    CONTROLLER_TRACE,
+    FIRMWARE_SUMMARY,
+    PLANT_TRACE,
+    read_plant,
+    run_controller,
+)
+from deploy.session import RunSession
 from mecanum import config
 from mecanum.errors import MecanumHilError
 
@@ -239,65 +244,23 @@ def _merge(
     writer = out.trace_writer(HIL_COLUMNS)
     writer.write_all(merged)
     writer.close()
-    summary: dict[str, Any] = {"controller": "unified", "mode": mode}
-    if merged.size:
-        summary.update(summarize(scenario, merged, [], None, HIL_COLUMNS, "_true"))
-        from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-
-        save_paper_figure(HIL_COLUMNS, merged, out.file(FIGURE), f"HIL run ({mode})")
-        save_noise_figure(HIL_COLUMNS, merged, out.file(NOISE_FIGURE), f"HIL run ({mode})")
     from controller.supervisor import SwitchEvent
     from deploy.record.telemetry import RECORDING, record_trace
 
+    title = f"HIL run ({mode})"
     events = [SwitchEvent.from_dict(e) for e in node_summary["events"]]
     stop = (node_summary["stop_reason"], node_summary["stop_time"])
-    record_trace(
-        out.file(RECORDING),
-        scenario,
-        HIL_COLUMNS,
+    record_trace(out.file(RECORDING), scenario, HIL_COLUMNS, merged, events, "none", title, stop)
+    session = RunSession(scenario, out, mode)
+    summary = session.summary(
         merged,
         events,
-        "none",
-        f"HIL run ({mode})",
-        stop,
+        node_summary,
+        firmware,
+        wall=wall,
+        pids=pids,
+        bus_bits=bus_bits,
+        elapsed=float(t_node[-1]) if t_node.size else wall,
     )
-    summary["switches"] = node_summary["events"]
-    elapsed = float(t_node[-1]) if t_node.size else wall
-    bad_frames = Counter(node_summary["bad_frames"]) + Counter(firmware.get("bad_frames", {}))
-    summary.update(
-        {
-            "frames_tx": node_summary["frames_tx"] + firmware.get("frames_tx", 0),
-            "frames_rx": node_summary["frames_rx"] + firmware.get("frames_rx", 0),
-            "bus_load": bus_bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
-            "deadline_misses": node_summary["deadline_misses"],
-            "jitter_ms": node_summary.get("jitter_ms"),
-            "realtime_priority": node_summary["realtime_priority"],
-            "memory_locked": node_summary["memory_locked"],
-            "recording_lost": node_summary["recording_lost"],
-            "clipped_commands": node_summary["clipped_commands"],
-            "send_retries": node_summary["send_retries"],
-            "bad_frames": dict(bad_frames),
-            "energy_measured": node_summary["energy_measured"],
-            "foreign_frames": node_summary["foreign_frames"],
-            "wall_time": wall,
-            "realtime_factor": realtime_factor(node_summary["simulated"], wall),
-            "stop_reason": node_summary["stop_reason"],
-            "stop_time": node_summary["stop_time"],
-            **{key: node_summary[key] for key in SHUTDOWN_KEYS},
-            "operator_refused": node_summary["operator_refused"],
-            "pids": pids,
-        }
-    )
-    if scenario.faults is not None:
-        # Each process wrapped its own bus: the controller's frames go to the drives, and back.
-        summary["faults"] = {
-            "bus": {
-                "to_drives": node_summary["fault_counts"],
-                "to_host": firmware.get("fault_counts", {}),
-            },
-            **{key: node_summary.get(key) for key in NODE_FAULT_KEYS},
-            "firmware_stopped_at": firmware.get("firmware_stopped_at"),
-        }
-    summary = complete_run_summary(summary)
-    out.write_summary(summary)
+    session.finish(merged, summary, title)
     return summary

@@ -1,0 +1,214 @@
+"""One run's session: what every runner opens, owns, closes and reports, whatever its clock.
+
+A runner decides only how time advances (lockstep, paced real time, one process or several).
+What it runs on is the session's:
+
+- each node's bus through one chain: the interface, the tap that feeds the bus log (what
+  crosses the wire), then the scenario's faults in front of the node (``faults:`` acts in
+  every runner, on the frames that node sends: a dropped frame never reaches the log);
+- the resources it acquires (buses, operator channels, writers, the recorder process), released
+  in reverse order by one :meth:`RunSession.close`, also when acquiring a later one failed;
+- one summary schema (``metrics.RUN_SUMMARY_KEYS``; a key that does not apply is null), built
+  from what each side counted: :func:`controller_figures` and :func:`firmware_figures` in the
+  process that ran the node, :meth:`RunSession.summary` where the run ends;
+- the run's last outputs: figure.png, noise.png and summary.json (:meth:`RunSession.finish`).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Iterable
+from contextlib import ExitStack
+from typing import Any, NamedTuple, TypeVar
+
+import can
+import numpy as np
+
+from controller.node import SHUTDOWN_KEYS, ControllerNode
+from controller.supervisor import SwitchEvent
+from deploy.bus.buses import Tap, TappedBus, open_bus
+from deploy.bus.faults import wrap as wrap_faults
+from deploy.record.columns import HIL_COLUMNS
+from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.record.outputs import FIGURE, RunDirectory
+from firmware_sim.node import FirmwareNode
+from mecanum import config
+
+T = TypeVar("T")
+
+
+class NodeBus(NamedTuple):
+    """A node's end of the bus, faults (if any) outermost."""
+
+    bus: can.BusABC
+
+    @property
+    def fault_counts(self) -> dict[str, int]:
+        """The frames the scenario's faults dropped, delayed, corrupted... (empty without)."""
+        return dict(getattr(self.bus, "counts", {}))
+
+
+class RunSession:
+    """The buses, resources and outputs of one run (or of one node's process in a run)."""
+
+    def __init__(self, scenario: config.Scenario, out: RunDirectory | None, mode: str) -> None:
+        self.scenario = scenario
+        self.out = out
+        self.mode = mode
+        self._release = ExitStack()
+        self._closed = False
+
+    def acquire(self, resource: T, release: Callable[[T], object]) -> T:
+        """Hold ``resource`` until :meth:`close`, which calls ``release(resource)``."""
+        self._release.callback(release, resource)
+        return resource
+
+    def node_bus(
+        self,
+        role: str,
+        interface: str,
+        channel: str,
+        clock: Callable[[], float],
+        on_send: Tap | None = None,
+        on_recv: Tap | None = None,
+    ) -> NodeBus:
+        """``role`` ('controller' or 'firmware') opens its bus through the one chain.
+
+        ``clock``: the node's time [s], which the faults schedule by; ``on_send``/``on_recv``:
+        the bus log's taps on the interface (the frames that crossed the wire).
+        """
+        bus = open_bus(interface, channel, bitrate=self.scenario.bus.bitrate)
+        if on_send is not None:
+            bus = TappedBus(bus, on_send, on_recv)
+        faulty = wrap_faults(bus, self.scenario.faults, clock, role)
+        self.acquire(faulty, lambda b: b.shutdown())
+        return NodeBus(faulty)
+
+    def close(self) -> None:
+        """Release everything acquired, newest first. Safe to call twice."""
+        if not self._closed:
+            self._closed = True
+            self._release.close()
+
+    def __enter__(self) -> RunSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the summary -------------------------------------------------------------------------
+    def summary(
+        self,
+        trace: np.ndarray,
+        events: Iterable[SwitchEvent],
+        controller: dict[str, Any],
+        firmware: dict[str, Any],
+        *,
+        wall: float,
+        pids: dict[str, int],
+        bus_bits: int,
+        node_faults: dict[str, Any] | None = None,
+        elapsed: float | None = None,
+    ) -> dict[str, Any]:
+        """The run's summary.json from both sides' figures; ``trace``: HIL_COLUMNS rows.
+
+        ``node_faults``: the injected node deaths' figures where the runner saw both nodes
+        (in-process); otherwise each side's own (controller_stopped_at, firmware_stopped_at).
+        ``elapsed``: the node time the bus log covers [s] (default: the trace's last row).
+        """
+        scenario = self.scenario
+        events = list(events)
+        summary: dict[str, Any] = {"controller": "unified", "mode": self.mode}
+        if trace.size:
+            summary.update(summarize(scenario, trace, events, None, HIL_COLUMNS, "_true"))
+        else:
+            summary.update({"duration": 0.0, "switches": []})
+        if elapsed is None:
+            elapsed = float(trace[-1, HIL_COLUMNS.index("t_node")]) if trace.size else 0.0
+        summary["switches"] = [event.as_dict() for event in events]
+        if scenario.faults is not None:
+            # Each side wrapped its own bus: the controller's frames go to the drives, and back.
+            figures = node_faults or {
+                "controller_stopped_at": controller.get("controller_stopped_at"),
+                "last_command_at": controller.get("last_command_at"),
+                "firmware_stopped_at": firmware.get("firmware_stopped_at"),
+            }
+            summary["faults"] = {
+                "bus": {
+                    "to_drives": controller.get("fault_counts", {}),
+                    "to_host": firmware.get("fault_counts", {}),
+                },
+                **figures,
+            }
+        bad_frames = Counter(controller.get("bad_frames", {})) + Counter(
+            firmware.get("bad_frames", {})
+        )
+        summary.update(
+            {
+                "frames_tx": controller["frames_tx"] + firmware.get("frames_tx", 0),
+                "frames_rx": controller["frames_rx"] + firmware.get("frames_rx", 0),
+                "bus_load": bus_bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
+                "bad_frames": dict(bad_frames),
+                "drive_refusals": firmware.get("drive_refusals"),
+                "wall_time": wall,
+                "realtime_factor": realtime_factor(controller["simulated"], wall),
+                "pids": pids,
+                **{key: controller.get(key) for key in CONTROLLER_SUMMARY_KEYS},
+            }
+        )
+        return complete_run_summary(summary)
+
+    def finish(self, trace: np.ndarray, summary: dict[str, Any], title: str) -> None:
+        """The run's figures (from its trace) and summary.json, when it has an output folder."""
+        out = self.out
+        if out is None:
+            return
+        if trace.size:
+            from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+
+            save_paper_figure(HIL_COLUMNS, trace, out.file(FIGURE), title)
+            save_noise_figure(HIL_COLUMNS, trace, out.file(NOISE_FIGURE), title)
+        out.write_summary(summary)
+
+
+CONTROLLER_SUMMARY_KEYS = (
+    "clipped_commands", "send_retries", "foreign_frames", "energy_measured", "stop_reason",
+    "stop_time", *SHUTDOWN_KEYS, "operator_refused", "error", "deadline_misses", "jitter_ms",
+    "realtime_priority", "memory_locked", "recording_lost",
+)  # fmt: skip
+"""What summary.json takes from the controller's side as it is (null where a runner has none:
+no deadlines in lockstep, no recorder process)."""
+
+
+def controller_figures(
+    node: ControllerNode, bus: NodeBus, operator_refused: int = 0
+) -> dict[str, Any]:
+    """What the controller's side counted: its frames, commands, stop and faults."""
+    counters = node.counters
+    return {
+        "frames_tx": counters.frames_tx,
+        "frames_rx": counters.frames_rx,
+        "clipped_commands": counters.clipped_commands,
+        "send_retries": counters.send_retries,
+        "bad_frames": dict(counters.bad_frames),
+        "foreign_frames": dict(counters.foreign_frames),
+        "fault_counts": bus.fault_counts,
+        "energy_measured": node.measured_energy,
+        "simulated": node.tau,
+        "stop_reason": node.stop_reason,
+        "stop_time": node.stop_time,
+        **node.shutdown_figures(),
+        "events": [event.as_dict() for event in node.supervisor.events],
+        "operator_refused": operator_refused,
+    }
+
+
+def firmware_figures(node: FirmwareNode, bus: NodeBus) -> dict[str, Any]:
+    """What the simulated drives' side counted."""
+    return {
+        "frames_tx": node.frames_tx,
+        "frames_rx": node.frames_rx,
+        "bad_frames": dict(node.bad_frames),
+        "drive_refusals": dict(node.refused),
+        "fault_counts": bus.fault_counts,
+    }
