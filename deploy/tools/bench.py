@@ -217,7 +217,7 @@ def bench_stress(
         with tempfile.TemporaryDirectory(prefix="mecanum-stress-") as tmp:
             return realtime_run(config.Scenario.model_validate(data), Path(tmp), on_operator)
 
-    results = stress.bench_stress(run, [100.0, 500.0])
+    results = stress.bench_stress(run, [100.0, 500.0], duration, priority)
     results["duration"] = duration
     return results
 
@@ -298,6 +298,17 @@ def format_stress(results: dict[str, Any]) -> str:
             f"  {rate:>4} Hz  {j['p50']:13.3f} {j['p99']:6.3f} {j['max']:6.3f}  "
             f"{v['deadline_misses']:6}  {v['stop_reason'] or 'none'}  "
             f"{lost['rows']}/{lost['frames']}  {v['flood'].get('answers', 0)}"
+        )
+    lines.append("  the host's floor (an empty loop, same pacing, priority and stress) and steal:")
+    for rate in ("100", "500"):
+        v = results[rate]
+        floor = v.get("host_floor") or {}
+        j = floor.get("jitter_ms") or {"p50": math.nan, "p99": math.nan, "max": math.nan}
+        steal = v.get("steal_ms")
+        lines.append(
+            f"  {rate:>4} Hz  {j['p50']:13.3f} {j['p99']:6.3f} {j['max']:6.3f}  "
+            f"{floor.get('deadline_misses', '-'):>6}  steal over the run "
+            f"{'-' if steal is None else f'{steal:.0f} ms'}"
         )
     priority = results["100"]["realtime_priority"]
     lines.append(f"  SCHED_FIFO {'on' if priority else 'off'}")

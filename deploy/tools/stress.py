@@ -141,18 +141,65 @@ def stressed() -> Iterator[Stressors]:
         stressors.stop()
 
 
+def _floor(rate: float, seconds: float, priority: int | None, conn: Any) -> None:
+    """A loop paced like the controller's that does nothing: what the host itself allows."""
+    from deploy.pacing import LoopTiming, lock_memory, paced_loop, use_realtime_priority
+
+    use_realtime_priority(priority)
+    lock_memory()
+    timing = LoopTiming()
+    paced_loop(1.0 / rate, time.monotonic(), lambda t: t < seconds, timing)
+    conn.send(timing.figures())
+
+
+def host_floor(rate: float, seconds: float, priority: int | None) -> dict[str, Any]:
+    """The jitter and misses of an empty loop at ``rate`` [Hz] for ``seconds``, in a process of
+    its own with the runs' priority: stalls the host causes whatever the loop does (on a
+    virtual machine, the time its cores were taken away: steal)."""
+    context = multiprocessing.get_context("spawn")
+    mine, theirs = context.Pipe()
+    process = context.Process(target=_floor, args=(rate, seconds, priority, theirs), daemon=True)
+    process.start()
+    figures: dict[str, Any] = mine.recv() if mine.poll(seconds + 30.0) else {}
+    process.join(timeout=5)
+    return figures
+
+
+def _steal_ticks() -> int | None:
+    """CPU time the hypervisor took from this machine's cores [clock ticks], if it says."""
+    try:
+        with open("/proc/stat") as handle:
+            return int(handle.readline().split()[8])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def bench_stress(
     run: Callable[[float, Callable[[str], object]], dict[str, Any]],
     rates: list[float],
+    floor_seconds: float = 0.0,
+    priority: int | None = None,
 ) -> dict[str, Any]:
-    """``run(rate, on_operator_url)`` is one real-time run at ``rate`` [Hz]; each is stressed."""
+    """``run(rate, on_operator_url)`` is one real-time run at ``rate`` [Hz]; each is stressed.
+
+    With ``floor_seconds``, each rate's run is preceded, under the same stress, by the host's
+    floor (:func:`host_floor`); the steal time over each run is reported where the kernel has it.
+    """
     results: dict[str, Any] = {"cpu_spinners": os.cpu_count(), "flood_clients": FLOOD_CLIENTS}
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
     for rate in rates:
         with stressed() as stressors:
+            floor = host_floor(rate, floor_seconds, priority) if floor_seconds > 0 else None
+            stolen = _steal_ticks()
             summary = run(rate, stressors.flood)
+            after = _steal_ticks()
             flood = stressors.stop()
         jitter = summary.get("jitter_ms") or {}
         results[f"{rate:g}"] = {
+            "host_floor": floor,
+            "steal_ms": None
+            if stolen is None or after is None
+            else 1000.0 * (after - stolen) / tick,
             "jitter_ms": jitter,
             "max_lateness_ms": jitter.get("max"),
             "deadline_misses": summary["deadline_misses"],
