@@ -3,10 +3,12 @@ collector, and SIGTERM delivered like Ctrl-C so that one clean-up serves both.""
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import logging
 import math
 import os
+import platform
 import signal
 import sys
 import threading
@@ -45,6 +47,65 @@ def use_realtime_priority(priority: int | None) -> SchedulerState | None:
         log.warning("controller.realtime_priority %d not applied: %s", priority, exc)
         return None
     return previous
+
+
+SHORT_SLICE = 0.0001
+"""The scheduler slice a real-time loop asks for without SCHED_FIFO [s]: the shortest Linux
+grants (0.1 ms)."""
+
+
+def request_short_slice(seconds: float = SHORT_SLICE) -> float | None:
+    """Ask the fair scheduler (EEVDF, Linux 6.12 and later) for a short slice for the calling
+    thread and the threads it starts: a task with a short slice preempts a busy one when it
+    wakes, instead of waiting for the end of that one's slice. Needs no privilege. Returns the
+    slice granted [s], or None where the kernel has no such request (older kernels ignore it
+    and report no slice).
+    """
+    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
+    if numbers is None or not sys.platform.startswith("linux"):
+        return None
+    libc = ctypes.CDLL(None, use_errno=True)
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_runtime=round(seconds * 1e9))
+    if libc.syscall(numbers[0], 0, ctypes.byref(attr), 0) != 0:
+        log.info("no short scheduler slice: %s", os.strerror(ctypes.get_errno()))
+        return None
+    return granted_slice()
+
+
+def granted_slice() -> float | None:
+    """The calling thread's scheduler slice [s], None where the kernel does not say."""
+    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
+    if numbers is None or not sys.platform.startswith("linux"):
+        return None
+    granted = _SchedAttr()
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(numbers[1], 0, ctypes.byref(granted), ctypes.sizeof(_SchedAttr), 0) != 0:
+        return None
+    return granted.sched_runtime / 1e9 if granted.sched_runtime else None
+
+
+def default_slice() -> None:
+    """Give the calling thread the scheduler's default slice again (after a real-time loop)."""
+    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
+    if numbers is not None and sys.platform.startswith("linux"):
+        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr))
+        ctypes.CDLL(None, use_errno=True).syscall(numbers[0], 0, ctypes.byref(attr), 0)
+
+
+_SCHED_ATTR_CALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}
+"""System call numbers of (sched_setattr, sched_getattr)."""
+
+
+class _SchedAttr(ctypes.Structure):
+    """struct sched_attr of sched_setattr(2), SCHED_ATTR_SIZE_VER1."""
+
+    _fields_ = [
+        ("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32),
+        ("sched_flags", ctypes.c_uint64), ("sched_nice", ctypes.c_int32),
+        ("sched_priority", ctypes.c_uint32), ("sched_runtime", ctypes.c_uint64),
+        ("sched_deadline", ctypes.c_uint64), ("sched_period", ctypes.c_uint64),
+        ("sched_util_min", ctypes.c_uint32), ("sched_util_max", ctypes.c_uint32),
+    ]  # fmt: skip
 
 
 def lock_memory() -> bool:

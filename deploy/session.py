@@ -174,7 +174,7 @@ class RunSession:
 CONTROLLER_SUMMARY_KEYS = (
     "clipped_commands", "send_retries", "foreign_frames", "energy_measured", "stop_reason",
     "stop_time", *SHUTDOWN_KEYS, "operator_refused", "error", "deadline_misses", "jitter_ms",
-    "realtime_priority", "memory_locked", "recording_lost",
+    "realtime_priority", "scheduler_slice", "memory_locked", "recording_lost",
 )  # fmt: skip
 """What summary.json takes from the controller's side as it is (null where a runner has none:
 no deadlines in lockstep, no recorder process)."""

@@ -16,7 +16,13 @@ import yaml
 from can.interfaces.virtual import channels as virtual_channels
 
 from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
-from deploy.pacing import paced_loop
+from deploy.pacing import (
+    SHORT_SLICE,
+    default_slice,
+    granted_slice,
+    paced_loop,
+    request_short_slice,
+)
 from deploy.record.outputs import RunDirectory, read_trace
 from deploy.record.telemetry import rerun_executable
 from deploy.runs.lockstep import InProcessRun
@@ -290,6 +296,26 @@ def test_paced_loop_deadlines_are_absolute_and_shifted_by_the_phase():
     assert paced_loop(0.002, start, step, phase=0.001) == 6
     # A step never runs before its deadline (it may run later on a loaded machine).
     assert all(t >= 0.001 + k * 0.002 - 1e-9 for k, t in enumerate(times))
+
+
+def test_a_short_scheduler_slice_is_granted_in_a_thread_and_given_back():
+    # sched_setattr acts on the calling thread: a thread of its own keeps the suite's untouched.
+    seen: list[float | None] = []
+
+    def ask() -> None:
+        seen.append(request_short_slice())
+        seen.append(granted_slice())
+        default_slice()
+        seen.append(granted_slice())
+
+    thread = threading.Thread(target=ask)
+    thread.start()
+    thread.join()
+    release = tuple(int(part) for part in os.uname().release.split("-")[0].split(".")[:2])
+    if release < (6, 12):
+        pytest.skip("custom slices of the fair scheduler came with Linux 6.12")
+    assert seen[0] == seen[1] == SHORT_SLICE
+    assert seen[2] is not None and seen[2] > SHORT_SLICE  # the scheduler's own default
 
 
 def test_a_busy_operator_port_releases_what_the_run_had_acquired(tmp_path):

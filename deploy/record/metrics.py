@@ -54,7 +54,8 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "frames_tx", "frames_rx", "bus_load", "clipped_commands", "send_retries", "bad_frames",
     "foreign_frames", "drive_refusals",
     "faults", "wall_time", "realtime_factor", "deadline_misses", "jitter_ms",
-    "realtime_priority", "memory_locked", "recording_lost", "stop_reason", "stop_time",
+    "realtime_priority", "scheduler_slice", "memory_locked", "recording_lost",
+    "stop_reason", "stop_time",
     "ended_by", "stop_commanded_at", "idle_confirmed", "all_idle", "idle_latency", "error",
     "pids", "operator_refused",
 )  # fmt: skip

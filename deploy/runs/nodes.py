@@ -19,12 +19,14 @@ from deploy.bus.buses import LoopbackServer
 from deploy.bus.faults import NodeFaults
 from deploy.pacing import (
     COLLECT_EVERY,
+    default_slice,
     LoopTiming,
     Terminated,
     lock_memory,
     paced_loop,
     paced_steps,
     quiet_collector,
+    request_short_slice,
     restore_priority,
     termination_as_interrupt,
     use_realtime_priority,
@@ -114,6 +116,8 @@ def run_controller(
             announce(f"operator channel on {channel_object.url}")
     previous_scheduler = use_realtime_priority(scenario.controller.realtime_priority)
     realtime_priority = previous_scheduler is not None
+    # Without SCHED_FIFO, a short fair-scheduler slice lets the loop preempt busy tasks on waking.
+    scheduler_slice = None if realtime_priority else request_short_slice()
     memory_locked = lock_memory()
     timing = LoopTiming()
     start = time.monotonic() if start_at is None else start_at
@@ -158,6 +162,8 @@ def run_controller(
         # The loop is over: what remains (the recorder's last writes, the merge) is no longer
         # real-time work, and a caller's later processes must not inherit SCHED_FIFO.
         restore_priority(previous_scheduler)
+        if scheduler_slice is not None:
+            default_slice()
         wall = time.perf_counter() - started
         session.close()
         recorded = recorder.figures
@@ -172,6 +178,7 @@ def run_controller(
             "wall_time": wall,
             "interrupted": interrupted,
             "realtime_priority": realtime_priority,
+            "scheduler_slice": scheduler_slice,
             "memory_locked": memory_locked,
             **timing.figures(),
         }
@@ -199,7 +206,8 @@ def run_firmware(
     """
     # The simulated drives stand for hardware: in real time they get the controller's priority,
     # first, so that the threads of the bus server they host inherit it.
-    use_realtime_priority(scenario.controller.realtime_priority)
+    if use_realtime_priority(scenario.controller.realtime_priority) is None:
+        request_short_slice()
     lock_memory()
     session = RunSession(scenario, out, "firmware")
     clock = {"t": 0.0}

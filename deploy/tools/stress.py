@@ -142,10 +142,18 @@ def stressed() -> Iterator[Stressors]:
 
 
 def _floor(rate: float, seconds: float, priority: int | None, conn: Any) -> None:
-    """A loop paced like the controller's that does nothing: what the host itself allows."""
-    from deploy.pacing import LoopTiming, lock_memory, paced_loop, use_realtime_priority
+    """A loop paced and scheduled like the controller's that does nothing: what the host
+    itself allows."""
+    from deploy.pacing import (
+        LoopTiming,
+        lock_memory,
+        paced_loop,
+        request_short_slice,
+        use_realtime_priority,
+    )
 
-    use_realtime_priority(priority)
+    if use_realtime_priority(priority) is None:
+        request_short_slice()  # as the nodes do without SCHED_FIFO
     lock_memory()
     timing = LoopTiming()
     paced_loop(1.0 / rate, time.monotonic(), lambda t: t < seconds, timing)
