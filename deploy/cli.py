@@ -173,6 +173,7 @@ def _controller(args: argparse.Namespace) -> int:
         # One side of run --processes: that run logs the bus and records the merged trace.
         recording=not args.part_of_run,
         bus_log=not args.part_of_run,
+        run_summary=not args.part_of_run,
     )
     if summary["stop_reason"]:
         print(f"stopped: {summary['stop_reason']}", file=sys.stderr)

@@ -17,7 +17,7 @@ What it runs on is the session's:
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
 from typing import Any, NamedTuple, TypeVar
 
@@ -109,8 +109,12 @@ class RunSession:
         bus_bits: int,
         node_faults: dict[str, Any] | None = None,
         elapsed: float | None = None,
+        columns: Sequence[str] = HIL_COLUMNS,
     ) -> dict[str, Any]:
-        """The run's summary.json from both sides' figures; ``trace``: HIL_COLUMNS rows.
+        """The run's summary.json from both sides' figures; ``trace``: rows of ``columns``.
+
+        The position error is the true pose's where the trace has it (a HIL run), else the
+        odometry's (a controller alone on a robot: the error it knows).
 
         ``node_faults``: the injected node deaths' figures where the runner saw both nodes
         (in-process); otherwise each side's own (controller_stopped_at, firmware_stopped_at).
@@ -120,11 +124,12 @@ class RunSession:
         events = list(events)
         summary: dict[str, Any] = {"controller": "unified", "mode": self.mode}
         if trace.size:
-            summary.update(summarize(scenario, trace, events, None, HIL_COLUMNS, "_true"))
+            suffix = "_true" if "x_true" in columns else ""
+            summary.update(summarize(scenario, trace, events, None, columns, suffix))
         else:
             summary.update({"duration": 0.0, "switches": []})
         if elapsed is None:
-            elapsed = float(trace[-1, HIL_COLUMNS.index("t_node")]) if trace.size else 0.0
+            elapsed = float(trace[-1, list(columns).index("t_node")]) if trace.size else 0.0
         summary["switches"] = [event.as_dict() for event in events]
         if scenario.faults is not None:
             # Each side wrapped its own bus: the controller's frames go to the drives, and back.
@@ -158,7 +163,13 @@ class RunSession:
         )
         return complete_run_summary(summary)
 
-    def finish(self, trace: np.ndarray, summary: dict[str, Any], title: str) -> None:
+    def finish(
+        self,
+        trace: np.ndarray,
+        summary: dict[str, Any],
+        title: str,
+        columns: Sequence[str] = HIL_COLUMNS,
+    ) -> None:
         """The run's figures (from its trace) and summary.json, when it has an output folder."""
         out = self.out
         if out is None:
@@ -166,8 +177,8 @@ class RunSession:
         if trace.size:
             from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
 
-            save_paper_figure(HIL_COLUMNS, trace, out.file(FIGURE), title)
-            save_noise_figure(HIL_COLUMNS, trace, out.file(NOISE_FIGURE), title)
+            save_paper_figure(columns, trace, out.file(FIGURE), title)
+            save_noise_figure(columns, trace, out.file(NOISE_FIGURE), title)
         out.write_summary(summary)
 
 

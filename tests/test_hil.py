@@ -15,6 +15,7 @@ from deploy.bus.buses import open_bus
 from deploy.cli import main
 from deploy.operator import send_command
 from deploy.record.columns import HIL_COLUMNS
+from deploy.record.metrics import RUN_SUMMARY_KEYS
 from deploy.record.outputs import RunDirectory, read_trace
 from deploy.runs.lockstep import InProcessRun
 from mecanum import config
@@ -297,3 +298,41 @@ def test_processes_run_over_loopback(tmp_path):
     assert summary["ended_by"] == "completed" and summary["all_idle"]
     assert rows[-1, columns.index("t")] == pytest.approx(6.0)
     assert_stopped_on_the_wire(tmp_path / "out" / "can.log")
+
+
+def test_a_controller_alone_writes_the_runs_summary_and_stops_on_the_wire(tmp_path):
+    # As on a robot: the drives are elsewhere (here firmware-sim serving its own bus) and the
+    # controller is the whole run; summary.json has the one schema, from its odometry.
+    data = scenario_data(
+        duration=2.0, settle_time=1.0, sigma={"initial": 0, "switches": []}, **LOADED_MACHINE
+    )
+    data["operator"] = {"enabled": False}
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    drives = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "firmware-sim", str(path), "--serve"],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        assert drives.stdout is not None
+        line = drives.stdout.readline()
+        assert line.startswith("bus server on "), line
+        url = line.split()[-1]
+        out = tmp_path / "out"
+        code = main(["controller", str(path), "--interface", "remote", "--channel", url,
+                     "--out", str(out)])  # fmt: skip
+    finally:
+        drives.terminate()
+        drives.wait(timeout=10)
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary)[: len(RUN_SUMMARY_KEYS)] == list(RUN_SUMMARY_KEYS)
+    assert summary["mode"] == "controller" and summary["stop_reason"] is None
+    assert summary["all_idle"] and summary["frames_rx"] > 0
+    # its odometry's error is the same run's as lockstep reports it (true pose), near enough
+    lockstep = InProcessRun(config.validate(data), None, noise=False, operator=False).run()
+    assert summary["rms_position_error"] == pytest.approx(lockstep["rms_position_error"], abs=0.02)
+    assert (out / "figure.png").stat().st_size > 0
+    assert_stopped_on_the_wire(out / "can.log")

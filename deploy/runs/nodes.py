@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,10 +34,11 @@ from deploy.pacing import (
 )
 from deploy.record.columns import NODE_COLUMNS
 from deploy.operator import close_channels, serve_channels_until, start_channels
-from deploy.record.outputs import RunDirectory
+from deploy.record.outputs import RunDirectory, read_trace
 from deploy.session import RunSession, controller_figures, firmware_figures
 from firmware_sim.node import FirmwareNode
 from mecanum import config
+from mecanum.errors import MecanumHilError
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +61,13 @@ def run_controller(
     announce: Callable[[str], None] = log.info,
     recording: bool = True,
     bus_log: bool = True,
+    run_summary: bool = False,
 ) -> dict[str, Any]:
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal.
+
+    ``run_summary``: the controller is the whole run (on a robot): it also writes summary.json
+    (the run's schema; the position error of its odometry, the only pose it knows) and
+    figure.png, as every runner does.
 
     The loop's thread is the process's only busy thread: the trace, can.log and run.rrd are
     written by the recorder process, and the operator channel is served in the loop's idle
@@ -183,9 +190,34 @@ def run_controller(
             **timing.figures(),
         }
         out.file(CONTROLLER_SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+        if run_summary:
+            try:
+                _write_run_summary(session, out.file(trace_name), node, summary)
+            except (OSError, ValueError, MecanumHilError) as exc:
+                # What ended the run must not be hidden by its summary failing.
+                log.error("summary.json not written: %s", exc)
     if interrupted:
         raise KeyboardInterrupt(interrupted)
     return summary
+
+
+def _write_run_summary(
+    session: RunSession, trace_path: Path, node: ControllerNode, figures: dict[str, Any]
+) -> None:
+    columns, rows = read_trace(trace_path)
+    if columns != NODE_COLUMNS:
+        raise MecanumHilError(f"{trace_path.name}: unexpected columns")
+    summary = session.summary(
+        rows,
+        node.supervisor.events,
+        figures,
+        {},
+        wall=figures["wall_time"],
+        pids={"controller": os.getpid()},
+        bus_bits=figures["bus_bits"],
+        columns=NODE_COLUMNS,
+    )
+    session.finish(rows, summary, "controller", NODE_COLUMNS)
 
 
 def run_firmware(
