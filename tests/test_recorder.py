@@ -1,12 +1,14 @@
 """The recorder: shared-memory rings and the process that writes what the control loop puts."""
 
+import os
+
 import can
 import numpy as np
 import pytest
 
 from deploy.operator import OperatorServer
 from deploy.record.outputs import read_trace
-from deploy.record.recorder import Recorder
+from deploy.record.recorder import RECORDER_NICE, Recorder
 from deploy.record.rings import FRAME_DTYPE, SharedRing
 from mecanum import config
 from tests.conftest import scenario_data
@@ -46,6 +48,10 @@ def test_the_recorder_process_writes_every_row_and_frame(tmp_path):
     columns = ("t", "a", "b")
     recorder = Recorder(tmp_path, scenario, columns, "test", recording=False)
     assert recorder.process.is_alive() and recorder.process.pid is not None
+    # background work: RECORDER_NICE levels below the run (19 at the most)
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    theirs = os.getpriority(os.PRIO_PROCESS, recorder.process.pid)
+    assert theirs == min(19, mine + RECORDER_NICE)
     for k in range(500):
         recorder.row((k * 0.01, k, -k))
         message = can.Message(

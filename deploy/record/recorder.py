@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import signal
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -76,11 +77,17 @@ def _frame_message(record: Any) -> can.Message:
     )
 
 
+RECORDER_NICE = 10
+"""How much lower than the run's the recorder's scheduling priority is (nice increment)."""
+
+
 def _serve(spec: RecorderSpec, conn: Any) -> None:
     """The recorder process: take, write, until the run says it has ended (or vanishes)."""
     # Ctrl-C reaches the whole process group: the run decides when recording ends, not it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # Background work: on a busy machine the loop and the drives go first, the rings wait.
+    os.nice(RECORDER_NICE)
     from deploy.bus.buslog import CAN_LOG, BusLog
     from deploy.record.outputs import RunDirectory, TraceWriter
     from deploy.record.telemetry import RECORDING, Telemetry
