@@ -178,8 +178,7 @@ def held_input_state(
 ) -> list[float]:
     """The state ``span`` [s] after t under the input u held: one classical Runge-Kutta step.
 
-    ``dynamics`` is the model's f(t, x, u); over half a control period its error is far below
-    the encoders' resolution.
+    ``dynamics`` is the model's f(t, x, u); the step's error is of fifth order in ``span``.
     """
     half = 0.5 * span
     k1 = dynamics(t, x, u)
