@@ -7,17 +7,15 @@ own message definitions.
 
 import math
 
-import can
-import cantools
 import pytest
 
 from deploy.bus.buses import open_bus, unique_channel
 from firmware_sim.electrical import COULOMB_SMOOTHING
 from firmware_sim.node import FirmwareNode
 from mecanum import config
-from tests.conftest import REFERENCE_DBC, scenario_data
+from tests import reference_host
+from tests.conftest import scenario_data
 
-REFERENCE = cantools.database.load_file(str(REFERENCE_DBC), strict=True)
 GETS = (
     "Get_Version", "Get_Error", "Get_Encoder_Estimates", "Get_Iq", "Get_Temperature",
     "Get_Bus_Voltage_Current", "Get_Torques", "Get_Powers", "Address",
@@ -42,15 +40,10 @@ class Host:
         self.drive_bus.shutdown()
 
     def send(self, node, name, data=None, **signals):
-        spec = REFERENCE.get_message_by_name(f"Axis{node}_{name}")
-        payload = spec.encode(signals, strict=True) if data is None else data
-        self.bus.send(can.Message(arbitration_id=spec.frame_id, data=payload, is_extended_id=False))
+        self.bus.send(reference_host.command(node, name, data, **signals))
 
     def request(self, node, name, dlc=8):
-        can_id = (node << 5) | REFERENCE.get_message_by_name(f"Axis0_{name}").frame_id
-        self.bus.send(
-            can.Message(arbitration_id=can_id, is_remote_frame=True, dlc=dlc, is_extended_id=False)
-        )
+        self.bus.send(reference_host.request(node, name, dlc))
 
     def run(self, seconds):
         dt = self.scenario.physics_step
@@ -58,10 +51,7 @@ class Host:
             self.t += dt
             self.drives.step(self.t)
             while (message := self.bus.recv(timeout=0.0)) is not None:
-                spec = REFERENCE.get_message_by_frame_id(message.arbitration_id)
-                signals = spec.decode(bytes(message.data), decode_choices=False)
-                name = spec.name.split("_", 1)[1]
-                self.frames.append((self.t, message.arbitration_id >> 5, name, signals))
+                self.frames.append((self.t, *reference_host.decode(message)))
 
     def last(self, name, node=0):
         return [f for f in self.frames if f[2] == name and f[1] == node][-1][3]

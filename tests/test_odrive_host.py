@@ -11,13 +11,12 @@ import threading
 import time
 
 import can
-import cantools
 import pytest
 import yaml
 
-from tests.conftest import REFERENCE_DBC, ROOT, scenario_data
+from tests import reference_host
+from tests.conftest import ROOT, scenario_data
 
-REFERENCE = cantools.database.load_file(str(REFERENCE_DBC), strict=True)
 WAIT = 60.0
 """Longest wait for an answer [s]: a bound against a hung process, not a speed figure."""
 START = 180.0
@@ -43,10 +42,9 @@ class Host:
     def _received(self, message):
         if message.is_remote_frame or message.is_extended_id:
             return
-        spec = REFERENCE.get_message_by_frame_id(message.arbitration_id)
-        signals = spec.decode(bytes(message.data), decode_choices=False)
+        frame = reference_host.decode(message)
         with self.changed:
-            self.frames.append((message.arbitration_id >> 5, spec.name.split("_", 1)[1], signals))
+            self.frames.append(frame)
             self.changed.notify_all()
 
     def _feed(self):
@@ -62,15 +60,10 @@ class Host:
         self.bus.shutdown()
 
     def send(self, node, name, data=None, **signals):
-        spec = REFERENCE.get_message_by_name(f"Axis{node}_{name}")
-        payload = spec.encode(signals, strict=True) if data is None else data
-        self.bus.send(can.Message(arbitration_id=spec.frame_id, data=payload, is_extended_id=False))
+        self.bus.send(reference_host.command(node, name, data, **signals))
 
     def request(self, node, name, dlc=8):
-        can_id = node << 5 | REFERENCE.get_message_by_name(f"Axis0_{name}").frame_id
-        self.bus.send(
-            can.Message(arbitration_id=can_id, is_remote_frame=True, dlc=dlc, is_extended_id=False)
-        )
+        self.bus.send(reference_host.request(node, name, dlc))
 
     def wait(self, node, name, condition=lambda s: True, limit=WAIT):
         """The first frame from now on that satisfies ``condition``."""
