@@ -61,35 +61,50 @@ def request_short_slice(seconds: float = SHORT_SLICE) -> float | None:
     slice granted [s], or None where the kernel has no such request (older kernels ignore it
     and report no slice).
     """
-    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
-    if numbers is None or not sys.platform.startswith("linux"):
-        return None
-    libc = ctypes.CDLL(None, use_errno=True)
-    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_runtime=round(seconds * 1e9))
-    if libc.syscall(numbers[0], 0, ctypes.byref(attr), 0) != 0:
-        log.info("no short scheduler slice: %s", os.strerror(ctypes.get_errno()))
+    if not _set_slice(round(seconds * 1e9)):
         return None
     return granted_slice()
 
 
+def default_slice() -> None:
+    """Give the calling thread the scheduler's default slice again (after a real-time loop)."""
+    _set_slice(0)
+
+
 def granted_slice() -> float | None:
     """The calling thread's scheduler slice [s], None where the kernel does not say."""
-    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
-    if numbers is None or not sys.platform.startswith("linux"):
+    calls = _sched_attr_calls()
+    if calls is None:
         return None
     granted = _SchedAttr()
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.syscall(numbers[1], 0, ctypes.byref(granted), ctypes.sizeof(_SchedAttr), 0) != 0:
+    if libc.syscall(calls[1], 0, ctypes.byref(granted), ctypes.sizeof(_SchedAttr), 0) != 0:
         return None
     return granted.sched_runtime / 1e9 if granted.sched_runtime else None
 
 
-def default_slice() -> None:
-    """Give the calling thread the scheduler's default slice again (after a real-time loop)."""
-    numbers = _SCHED_ATTR_CALLS.get(platform.machine())
-    if numbers is not None and sys.platform.startswith("linux"):
-        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr))
-        ctypes.CDLL(None, use_errno=True).syscall(numbers[0], 0, ctypes.byref(attr), 0)
+def _set_slice(nanoseconds: int) -> bool:
+    """sched_setattr(SCHED_OTHER, the thread's nice as it is, slice; 0: the default)."""
+    calls = _sched_attr_calls()
+    if calls is None:
+        return False
+    attr = _SchedAttr(
+        size=ctypes.sizeof(_SchedAttr),
+        sched_nice=os.getpriority(os.PRIO_PROCESS, 0),
+        sched_runtime=nanoseconds,
+    )
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(calls[0], 0, ctypes.byref(attr), 0) != 0:
+        log.info("scheduler slice not set: %s", os.strerror(ctypes.get_errno()))
+        return False
+    return True
+
+
+def _sched_attr_calls() -> tuple[int, int] | None:
+    """(sched_setattr, sched_getattr) system call numbers here, None off Linux or elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return None
+    return _SCHED_ATTR_CALLS.get(platform.machine())
 
 
 _SCHED_ATTR_CALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}
