@@ -200,7 +200,12 @@ class InProcessRun:
         except Exception as exc:
             log.error("while waiting for the drives to report IDLE: %s", exc)
 
-    def summary(self) -> dict[str, Any]:
+    def recorded(self) -> np.ndarray:
+        """The rows so far, as an array (HIL_COLUMNS)."""
+        return np.array(self.rows) if self.rows else np.empty((0, len(HIL_COLUMNS)))
+
+    def summary(self, trace: np.ndarray | None = None) -> dict[str, Any]:
+        """summary.json's content; ``trace``: :meth:`recorded`, when the caller has it already."""
         controller, firmware = self.controller, self.firmware
         figures = controller_figures(
             controller,
@@ -209,7 +214,7 @@ class InProcessRun:
         )
         figures["error"] = self.error
         return self.session.summary(
-            np.array(self.rows) if self.rows else np.empty((0, len(HIL_COLUMNS))),
+            self.recorded() if trace is None else trace,
             controller.supervisor.events,
             figures,
             firmware_figures(firmware, self.firmware_end),
@@ -226,7 +231,7 @@ class InProcessRun:
             return self.summary()
         self._closed = True
         self.session.close()
-        summary = self.summary()
-        trace = np.array(self.rows) if self.rows else np.empty((0, len(HIL_COLUMNS)))
+        trace = self.recorded()
+        summary = self.summary(trace)
         self.session.finish(trace, summary, "HIL run")
         return summary
