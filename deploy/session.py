@@ -192,9 +192,10 @@ no deadlines in lockstep, no recorder process)."""
 
 
 def controller_figures(
-    node: ControllerNode, bus: NodeBus, operator_refused: int = 0
+    node: ControllerNode, bus: NodeBus, channels: Iterable[object] = ()
 ) -> dict[str, Any]:
-    """What the controller's side counted: its frames, commands, stop and faults."""
+    """What the controller's side counted: its frames, commands, stop and faults, and what its
+    operator ``channels`` refused."""
     counters = node.counters
     return {
         "frames_tx": counters.frames_tx,
@@ -210,7 +211,7 @@ def controller_figures(
         "stop_time": node.stop_time,
         **node.shutdown_figures(),
         "events": [event.as_dict() for event in node.supervisor.events],
-        "operator_refused": operator_refused,
+        "operator_refused": sum(getattr(channel, "refused", 0) for channel in channels),
     }
 
 

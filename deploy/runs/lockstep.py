@@ -207,11 +207,7 @@ class InProcessRun:
     def summary(self, trace: np.ndarray | None = None) -> dict[str, Any]:
         """summary.json's content; ``trace``: :meth:`recorded`, when the caller has it already."""
         controller, firmware = self.controller, self.firmware
-        figures = controller_figures(
-            controller,
-            self.controller_end,
-            sum(getattr(c, "refused", 0) for c in self.channels),
-        )
+        figures = controller_figures(controller, self.controller_end, self.channels)
         figures["error"] = self.error
         return self.session.summary(
             self.recorded() if trace is None else trace,

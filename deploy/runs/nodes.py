@@ -175,7 +175,7 @@ def run_controller(
         session.close()
         recorded = recorder.figures
         summary = {
-            **controller_figures(node, end, sum(getattr(c, "refused", 0) for c in channels)),
+            **controller_figures(node, end, channels),
             **node_faults.figures(node.last_command_at, node.stop_time),
             "bus_bits": recorded.get("bits", 0),
             "recording_lost": {
