@@ -15,11 +15,11 @@ from pathlib import Path
 
 from controller.supervisor import MODE_NAMES
 from mecanum import __version__, catalog, config
-from mecanum.errors import MecanumHilError
+from mecanum.errors import ERROR_EXIT_STATUS, MecanumHilError, ReportedError
 
 VIEWERS = ("none", "spawn", "web")
 VIEWER_HELP = "none: write run.rrd; spawn: native viewer; web: web viewer on 127.0.0.1"
-EXIT_ERROR = 2
+EXIT_ERROR = ERROR_EXIT_STATUS
 DEFAULT_BENCH_CONFIG = "circle"
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
@@ -825,6 +825,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _resolve_builtins(args)
         return int(args.handler(args))
+    except ReportedError:
+        if args.debug:
+            raise
+        return EXIT_ERROR
     except MecanumHilError as exc:
         if args.debug:
             raise

@@ -3,9 +3,17 @@
 The CLI turns any :class:`MecanumHilError` into a one-line message and exit code 2.
 """
 
+ERROR_EXIT_STATUS = 2
+"""The command's exit status for a :class:`MecanumHilError`."""
+
 
 class MecanumHilError(Exception):
     """Base of every error the stack raises on purpose."""
+
+
+class ReportedError(MecanumHilError):
+    """A failure a process of the run has said in its own line already: the command ends with
+    ERROR_EXIT_STATUS and does not say it again."""
 
 
 class ConfigError(MecanumHilError):

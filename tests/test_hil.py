@@ -276,6 +276,27 @@ def test_lockstep_is_deterministic_for_a_seed(tmp_path):
     assert traces[0] == traces[1]
 
 
+def test_a_processes_run_whose_controller_fails_to_start_says_so_once(tmp_path):
+    data = scenario_data(
+        duration=2.0,
+        settle_time=1.0,
+        sigma={"initial": 0, "switches": []},
+        operator={"port": 0, "serial_url": str(tmp_path / "no-such-tty")},
+        **LOADED_MACHINE,
+    )
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "deploy", "run", str(path), "--out", str(out), "--processes"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode == 2
+    # The controller's own line, not the launcher's second one about its exit status.
+    [line] = done.stderr.splitlines()
+    assert line.startswith(f"mecanum-hil: error: operator.serial_url: cannot open '{tmp_path}")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "error: the controller process exited with code 2"
+
+
 def test_processes_run_over_loopback(tmp_path):
     data = scenario_data(
         duration=6.0,

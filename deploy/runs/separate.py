@@ -41,7 +41,7 @@ from deploy.runs.nodes import (
 from deploy.session import RunSession
 from firmware_sim.node import PLANT_COLUMNS
 from mecanum import config
-from mecanum.errors import MecanumHilError
+from mecanum.errors import ERROR_EXIT_STATUS, MecanumHilError, ReportedError
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +118,8 @@ def run_processes(
     if interrupted is None and died is None and controller_code not in (0, 1):
         # The controller said why, in its line (a recorder that did not start, a bad frame
         # at start-up: exit 2); its run's record says that it ended there.
-        failure = MecanumHilError(f"the controller process exited with code {controller_code}")
+        said = ReportedError if controller_code == ERROR_EXIT_STATUS else MecanumHilError
+        failure = said(f"the controller process exited with code {controller_code}")
         if not out.file(CONTROLLER_SUMMARY).is_file():
             figures = _not_started(f"error: {failure}")
             pids = {"controller": controller.pid, "firmware": firmware.pid}
