@@ -337,3 +337,32 @@ def test_a_busy_operator_port_releases_what_the_run_had_acquired(tmp_path):
         assert (out.path / "can.log").read_text() == ""
     finally:
         holder.close()
+
+
+def test_an_operator_client_killed_mid_line_leaves_the_run_and_its_channel_working(tmp_path):
+    process, out, url = start_run(tmp_path, duration=6.0)
+    host, port = url.removeprefix("tcp://").rsplit(":", 1)
+    client_code = (
+        "import socket, sys, time\n"
+        f"s = socket.create_connection(({host!r}, {port}))\n"
+        "s.sendall(b'MODE ENERGY_SAVING')\n"  # no end of line: it dies before it sends one
+        "print('sent', flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    client = subprocess.Popen(
+        [sys.executable, "-c", client_code], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert client.stdout.readline() == "sent\n"
+    finally:
+        client.kill()
+        assert client.wait(timeout=30) == -signal.SIGKILL
+    assert send_command(url, "STATUS").startswith("OK ")  # the channel serves the next client
+    assert process.wait(timeout=120) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] is None and summary["all_idle"]
+    columns, rows = read_trace(out / "trace.csv")
+    t, requested = rows[:, columns.index("t")], rows[:, columns.index("sigma_requested")]
+    # The schedule's switch to dexterous at 3 s held: the dead client's half line did nothing.
+    assert np.all(requested[t > 3.05] == 1) and np.any(t > 5.0)
+    assert_stopped_on_the_wire(out / "can.log")
