@@ -1,9 +1,11 @@
-# Simulation 1 on a slippery floor (mu = 0.3, wet tiles): the law asks, at its start and at each
-# switch, for more acceleration than the rollers' grip gives (mu g / sqrt(2) = 2.1 m/s^2 along
-# the wheels' axes). The wheels slip, the encoders, which measure wheels, not the body, overstate
-# the motion, and the odometry drifts from the true pose (odometry_drift in trace.csv and
-# summary.json): the position the controller holds is not where the robot is. The drives' VEL_RAMP
-# is set for this floor (30 rev/s^2: 1.9 m/s^2 at the rim), so the final stop does not slide.
+# Simulation 1 on a slippery floor (mu = 0.3, wet tiles): the rollers' grip gives mu g / sqrt(2)
+# = 2.1 m/s^2 along the wheels' axes. The drives' VEL_RAMP is set for this floor (30 rev/s^2:
+# 1.9 m/s^2 at the rim), so the final stop does not slide, and the controller, told that ramp
+# (controller.ramp_rate), changes its yaw rate within it: the rollers keep their grip but for a
+# little slip. With `controller.ramp_rate: null` the law's yaw rate steps at each switch and asks
+# for more than the grip gives: the wheels slip, the encoders, which measure wheels, not the
+# body, overstate the motion, and the odometry drifts from the true pose (odometry_drift in
+# trace.csv and summary.json): the position the controller holds is not where the robot is.
 duration: 60.0
 settle_time: 20.0
 robot:

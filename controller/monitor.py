@@ -14,6 +14,7 @@ commanding the drive, all look alike from here, as a wheel that stays away from 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 
 from controller.drive_bank import DriveBank, state_name
@@ -97,18 +98,28 @@ class SlipWatch:
 
     The wheels of a rigid robot whose rollers grip turn as the inverse kinematics of one twist,
     so FL + FR = RR + RL (the one combination the forward kinematics discards). Rollers that
-    slip break it: ``r / 4 |FL + FR - RR - RL|`` [m/s], integrated over the run, is distance the
-    wheels slipped, which no odometry from these encoders can account for. Beyond
-    ``controller.slip_limit`` the robot is stopped.
+    slip break it: ``r / 4 |FL + FR - RR - RL|`` [m/s], integrated, is distance the wheels
+    slipped, which no odometry from these encoders can account for. More than
+    ``controller.slip_limit`` of it within ``controller.slip_window`` stops the robot: slip
+    comes in bursts (a held or dragged wheel, a start that asks more than the floor gives),
+    while wheels whose radii differ by a little disagree steadily at a rate proportional to
+    speed (1 % on one wheel: 2.5 mm/s at 1 m/s), which a limit over the whole run would take
+    for slip within seconds.
     """
 
     def __init__(self, bank: DriveBank) -> None:
         scenario = bank.scenario
         self.bank = bank
         self.limit = scenario.controller.slip_limit
+        self.window = scenario.controller.slip_window
         self.scale = scenario.robot.wheel_radius / 4.0
         self.disagreement = 0.0
-        """[m] so far."""
+        """[m] over the run so far."""
+        self.worst = 0.0
+        """The most [m] within one window so far."""
+        self._recent: deque[tuple[float, float]] = deque()
+        """(sample time [s], distance [m]) of the samples within the window."""
+        self._in_window = 0.0
         self._sampled_at: float | None = None
         self._last_rate = 0.0
 
@@ -129,12 +140,21 @@ class SlipWatch:
         rate = self.scale * (fl + fr - rr - rl)
         if self._sampled_at is not None and rate * self._last_rate > 0.0:
             lasting = min(abs(rate), abs(self._last_rate))
-            self.disagreement += lasting * (at - self._sampled_at)
+            distance = lasting * (at - self._sampled_at)
+            self.disagreement += distance
+            self._recent.append((at, distance))
+            self._in_window += distance
+        recent = self._recent
+        while recent and recent[0][0] <= at - self.window:
+            self._in_window -= recent.popleft()[1]
+        if not recent:
+            self._in_window = 0.0  # no rounding left over from what was taken out
+        self.worst = max(self.worst, self._in_window)
         self._sampled_at, self._last_rate = at, rate
-        if self.limit is not None and self.disagreement > self.limit:
+        if self.limit is not None and self._in_window > self.limit:
             return (
-                f"the wheels slipped: the encoders disagree by {1000 * self.disagreement:.0f} mm "
-                f"(controller.slip_limit {1000 * self.limit:g} mm): the odometry no longer "
-                "knows where the robot is"
+                f"the wheels slipped: the encoders disagree by {1000 * self._in_window:.0f} mm "
+                f"within {self.window:g} s (controller.slip_limit {1000 * self.limit:g} mm): the "
+                "odometry no longer knows where the robot is"
             )
         return None

@@ -4,10 +4,11 @@ The node is the hub of the controller's parts: the drive bank (controller/drive_
 in and out, the configuration and its read-back), start-up (controller/startup.py), the fault
 monitor and the wheel watch (controller/monitor.py), the stop (controller/shutdown.py), and the
 control period, which is the node's own: latest encoder estimates -> wheel angles and speeds ->
-odometry pose; the mode supervisor and the unified law; the dynamic extension (v1, v2)
-integrated; inverse kinematics; four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale
-encoder data, a silent drive, a drive error or a wheel that does not follow its commands stops
-the robot and records why. Every end of a run, the scenario's end included, goes through that
+odometry pose; the mode supervisor and the unified law; its yaw rate's change bounded by the
+drives' ramp (controller/shaping.py); the dynamic extension (v1, v2) integrated; inverse
+kinematics; four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale encoder data, a
+silent drive, a drive error or a wheel that does not follow its commands stops the robot and
+records why. Every end of a run, the scenario's end included, goes through that
 same stop (zero velocity until the wheels rest, then IDLE, confirmed by the heartbeats). The
 node never reads a clock: each step is given its time.
 """
@@ -29,6 +30,7 @@ from controller.form import ModelForm, check_sigma
 from controller.monitor import SlipWatch, WheelWatch, fault
 from controller.odometry import Odometry
 from controller.setup import build_law, build_supervisor
+from controller.shaping import YawRateShaper
 from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
 from controller.startup import Phase, Startup
 from controller.supervisor import ModeController
@@ -122,6 +124,8 @@ class ControllerNode:
         self._held: tuple[float, float, float] | None = None
         """The input (u1, u2, u3) held over the last period, None before the first and after a
         pause."""
+        self.shaper = YawRateShaper(self.geometry, self.period, ramp_room(scenario))
+        """The yaw rate's change bounded by the drives' ramp (controller/shaping.py)."""
 
     # -- what the runners and the summary read ---------------------------------------------
     @property
@@ -151,11 +155,13 @@ class ControllerNode:
     def drive_figures(self) -> dict[str, Any]:
         """What the drives' configuration and the watches saw: wheels configured again at
         start-up, each wheel's largest departure from its model [rad/s], and the distance the
-        encoders disagree by, which slip made [m]."""
+        encoders disagree by, which slip made, over the run and the most within one
+        ``controller.slip_window`` [m]."""
         return {
             "configuration_retries": dict(self.bank.reconfigured),
             "wheel_watch": self.watch.figures(),
             "encoder_disagreement": self.slips.disagreement,
+            "encoder_disagreement_window": self.slips.worst,
         }
 
     # -- operator interface (thread-safe) -------------------------------------------------
@@ -242,6 +248,7 @@ class ControllerNode:
             if self.state is NodeState.RUNNING:
                 self.v1 = self.v2 = 0.0
                 self._held = None
+                self.shaper.reset()
             self.state = NodeState.PAUSED
             self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
             return None
@@ -277,6 +284,7 @@ class ControllerNode:
         with self._lock:
             decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
         theta_ref = decision.orientation(sample)
+        u1, u2, u3 = self.shaper.step(x, (u1, u2, u3))
         wheels = inverse(self.geometry, self.v1, self.v2, u3)
         peak = max(abs(wheels[0]), abs(wheels[1]), abs(wheels[2]), abs(wheels[3]))
         limit = self._max_wheel_speed
@@ -287,6 +295,7 @@ class ControllerNode:
             scale = limit / peak
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
+            self.shaper.reset(u3)
         if compensation is not None:
             compensation.expect_heading(heading + u3 * h)
             yaw_slope = compensation.yaw_acceleration(u3)
@@ -384,6 +393,21 @@ class ControllerNode:
         self.bank.send_wheels(wheels, t)
         if self.models.started:
             self.models.sent(t, wheels)
+
+
+RAMP_SHARE = 0.8
+"""The share of the drives' ramp a period's command may change by (the rest is the lag's)."""
+
+
+def ramp_room(scenario: config.Scenario) -> float | None:
+    """How far [rad/s] a wheel's command may change in a period so that the drive's ramp
+    reaches it within the period; None where the drives do not ramp."""
+    ramp = scenario.controller.ramp_rate
+    if scenario.drive.input_mode == "passthrough" or ramp is None:
+        return None
+    scaling = WheelScaling.of(scenario.robot)
+    slowest = min(abs(scaling.to_wheel(w, ramp)) for w in WHEELS)
+    return RAMP_SHARE * slowest * scenario.period
 
 
 def build_drive_models(scenario: config.Scenario) -> Compensation:

@@ -208,9 +208,9 @@ class RunSession:
 
 
 CONTROLLER_SUMMARY_KEYS = (
-    "clipped_commands", "send_retries", "foreign_frames", "energy_measured", "stop_reason",
-    "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch", "encoder_disagreement",
-    "operator_refused",
+    "clipped_commands", "shaped_commands", "send_retries", "foreign_frames", "energy_measured",
+    "stop_reason", "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch",
+    "encoder_disagreement", "encoder_disagreement_window", "operator_refused",
     "error", "deadline_misses", "jitter_ms",
     "realtime_priority", "scheduler_slice", "memory_locked", "recording_lost", "process_died",
 )  # fmt: skip
@@ -228,6 +228,7 @@ def controller_figures(
         "frames_tx": counters.frames_tx,
         "frames_rx": counters.frames_rx,
         "clipped_commands": counters.clipped_commands,
+        "shaped_commands": node.shaper.shaped,
         "send_retries": counters.send_retries,
         "bad_frames": dict(counters.bad_frames),
         "foreign_frames": dict(counters.foreign_frames),

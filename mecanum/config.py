@@ -289,12 +289,20 @@ class ControllerSettings(Section):
         le=1000,
     )
     slip_limit: Real | None = _field(
-        0.02,
-        "Distance the wheels may slip working against each other before the robot is stopped, "
-        "as the encoders' disagreement with one rigid twist measures it (a wheel held or "
-        "dragged; a robot sliding as a whole shows little of it) [m]; null: no limit.",
+        0.01,
+        "Distance the wheels may slip working against each other within slip_window before the "
+        "robot is stopped, as the encoders' disagreement with one rigid twist measures it (a "
+        "wheel held or dragged; a robot sliding as a whole shows little of it) [m]; null: no "
+        "limit.",
         gt=0,
         le=1000,
+    )
+    slip_window: Real = _field(
+        1.0,
+        "The time slip_limit counts over [s]: wheels whose radii differ a little disagree "
+        "steadily, slip comes in bursts.",
+        gt=0,
+        le=3600,
     )
     watch_periods: StrictInt = _field(
         25, "Periods in a row of departure that stop the robot (the wheel watch).", ge=1, le=10000
@@ -315,7 +323,10 @@ class ControllerSettings(Section):
         ge=0, le=0.5,
     )  # fmt: skip
     ramp_rate: Real | None = _field(
-        60.0, "The drives' VEL_RAMP rate, as measured by identify; absent: none [rev/s^2].", gt=0
+        60.0,
+        "The drives' VEL_RAMP rate, as measured by identify; the law's yaw rate changes within "
+        "it; absent: none [rev/s^2].",
+        gt=0,
     )
 
 

@@ -132,10 +132,49 @@ def test_with_the_wheel_watch_off_the_slip_guard_stops_a_robot_dragging_a_held_w
     finally:
         other_host.shutdown()
     assert summary["stop_reason"].startswith("the wheels slipped: the encoders disagree by")
-    assert summary["encoder_disagreement"] > data.controller.slip_limit
+    assert summary["encoder_disagreement_window"] > data.controller.slip_limit
+    assert summary["encoder_disagreement"] >= summary["encoder_disagreement_window"]
     assert summary["peak_slip"] > 0.1  # the held wheel's rollers dragged over the floor [m/s]
     assert summary["all_idle"] is True
     assert_stopped_on_the_wire(tmp_path / "can.log")
+
+
+def _slip_watch_fed(rate: float, seconds: float):
+    """A slip guard over a real drive bank whose four drives sampled together every period, the
+    encoders disagreeing at ``rate`` [m/s] with one rigid twist for ``seconds``; what it said."""
+    from controller.drive_bank import DriveBank
+    from controller.monitor import SlipWatch
+    from deploy.bus.buses import unique_channel
+
+    data = scenario()
+    bus = open_bus("virtual", unique_channel())
+    try:
+        bank = DriveBank(data, bus)
+        watch = SlipWatch(bank)
+        r = data.robot.wheel_radius
+        speeds = [20.0 + rate / r, 20.0 + rate / r, 20.0 - rate / r, 20.0 - rate / r]
+        for step in range(round(seconds / data.period)):
+            for drive, _ in bank.feedback:
+                drive.encoder_at = step * data.period
+            reason = watch.check(speeds)
+            if reason is not None:
+                return watch, reason, step * data.period
+        return watch, None, None
+    finally:
+        bus.shutdown()
+
+
+def test_the_slip_guard_takes_a_burst_for_slip_not_wheels_that_differ_a_little():
+    # 1 % on one wheel at 1 m/s: 2.5 mm/s, steadily. Over a minute that is 150 mm, far beyond the
+    # limit, but never 10 mm within a second.
+    watch, reason, _ = _slip_watch_fed(0.0025, 60.0)
+    assert reason is None
+    assert watch.disagreement == pytest.approx(0.15, rel=0.01)
+    assert watch.worst == pytest.approx(0.0025, rel=0.02)
+    # A wheel dragged at 30 mm/s against the others: stopped once 10 mm slipped within the second.
+    watch, reason, at = _slip_watch_fed(0.03, 5.0)
+    assert reason.startswith("the wheels slipped: the encoders disagree by 10 mm within 1 s")
+    assert at == pytest.approx(0.01 / 0.03, abs=0.02)
 
 
 def test_another_firmware_build_is_refused_before_any_drive_is_armed(monkeypatch):

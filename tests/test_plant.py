@@ -292,19 +292,26 @@ def test_the_energy_the_drives_report_is_what_the_plant_accounts_for():
     assert account["roller"] > 0 and account["rolling"] > 0 and account["copper"] > 0
 
 
+def _slippery(ramp_rate: float | None) -> dict:
+    data = config.load(CONFIG / "slippery.yaml").model_dump(mode="json")
+    data.update(duration=20.0, settle_time=10.0)
+    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] < 20.0]
+    data["controller"]["ramp_rate"] = ramp_rate
+    return data
+
+
 def test_a_floor_that_gives_less_than_the_law_asks_slips_drifts_and_ends_at_rest(tmp_path):
     from deploy.record.outputs import RunDirectory
     from deploy.runs.lockstep import InProcessRun
     from tests.wire import assert_stopped_on_the_wire
 
-    data = config.load(CONFIG / "slippery.yaml").model_dump(mode="json")
-    data.update(duration=20.0, settle_time=10.0)
-    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] < 20.0]
+    # A controller not told the drives' ramp steps its yaw rate at the switches.
     out = RunDirectory(tmp_path)
     out.begin()
-    run = InProcessRun(config.validate(data), out, noise=False, operator=False)
+    run = InProcessRun(config.validate(_slippery(None)), out, noise=False, operator=False)
     summary = run.run()
     assert summary["stop_reason"] is None and summary["all_idle"] is True
+    assert summary["shaped_commands"] == 0
     assert summary["peak_slip"] > 0.01 and summary["odometry_drift"]["max"] > 0.05
     # the odometry tracks its own pose; the true one is off by what slip cost the encoders
     columns, rows = HIL_COLUMNS, np.array(run.rows)
@@ -316,3 +323,18 @@ def test_a_floor_that_gives_less_than_the_law_asks_slips_drifts_and_ends_at_rest
     assert run.firmware.plant.kinetic_energy() < 1e-3  # the stop braked the robot, no slide
     assert summary["energy_account"]["slip"] > 0.1
     assert_stopped_on_the_wire(tmp_path / "can.log")
+
+
+def test_a_yaw_rate_kept_within_the_drives_ramp_keeps_the_floors_grip():
+    from deploy.runs.lockstep import InProcessRun
+
+    figures = {}
+    for ramp_rate in (None, 30.1):  # as slippery.yaml: what identify measures of its drives
+        run = InProcessRun(config.validate(_slippery(ramp_rate)), None, noise=False, operator=False)
+        figures[ramp_rate] = run.run()
+    stepped, shaped = figures[None], figures[30.1]
+    assert shaped["stop_reason"] is None and shaped["shaped_commands"] > 0
+    assert shaped["peak_slip"] < 0.25 * stepped["peak_slip"]
+    assert shaped["odometry_drift"]["max"] < 0.2 * stepped["odometry_drift"]["max"]
+    assert shaped["rms_position_error"] < 0.2 * stepped["rms_position_error"]
+    assert shaped["max_v2_jump"] <= stepped["max_v2_jump"] + 1e-3  # v2 still without a jump
