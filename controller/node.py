@@ -8,9 +8,9 @@ odometry pose; the mode supervisor and the unified law; its yaw rate's change bo
 drives' ramp (controller/shaping.py); the dynamic extension (v1, v2) integrated; inverse
 kinematics; four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale encoder data, a
 silent drive, a drive error or a wheel that does not follow its commands stops the robot and
-records why. Every end of a run, the scenario's end included, goes through that
-same stop (zero velocity until the wheels rest, then IDLE, confirmed by the heartbeats). The
-node never reads a clock: each step is given its time.
+records why. Every end of a run, the scenario's end included, goes through that same stop (zero
+velocity until the wheels rest, then IDLE, confirmed by the heartbeats). The node never reads a
+clock: each step is given its time.
 """
 
 from __future__ import annotations
@@ -295,7 +295,7 @@ class ControllerNode:
             scale = limit / peak
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
-            self.shaper.reset(u3)
+            self.shaper.yaw_rate = u3  # what was sent: the next period's change counts from it
         if compensation is not None:
             compensation.expect_heading(heading + u3 * h)
             yaw_slope = compensation.yaw_acceleration(u3)
