@@ -189,9 +189,15 @@ def processes(tmp_path: Path) -> Iterator[Start]:
     started.close()
 
 
+CANDUMP_BUFFER = 16 << 20
+"""candump's socket receive buffer [bytes] (SO_RCVBUFFORCE, as root in the guest): the default
+(about a thousand frames) overflowed on an emulated CPU beside a CPU-bound host process, and
+candump lost a drive's Set_Axis_State IDLE that the controller's own can.log shows it sent."""
+
+
 def candump(start: Start, channel: str, name: str = "candump") -> Process:
     """``candump -L`` of the interface into NAME.log (python-can reads it by that suffix)."""
-    return start(name, "candump", "-L", channel, suffix=".log")
+    return start(name, "candump", "-r", str(CANDUMP_BUFFER), "-L", channel, suffix=".log")
 
 
 def wait_for_heartbeats(dump: Process, nodes: tuple[int, ...] = (0, 1, 2, 3)) -> None:
