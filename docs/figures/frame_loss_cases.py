@@ -30,6 +30,7 @@ CASES: dict[str, dict[str, Any]] = {
     "20 %, to the drives only": {"drop_rate": 0.20, "direction": "to_drives"},
     "20 %, to the host only": {"drop_rate": 0.20, "direction": "to_host"},
     "10 %, first second only": {"drop_rate": 0.10, "until": 1.0},
+    "20 %, first second only": {"drop_rate": 0.20, "until": 1.0},
 }
 
 
