@@ -224,6 +224,8 @@ class OperatorServer:
         except OSError:
             return
         if len(self.clients) >= self.max_connections:
+            self._drop_closed()
+        if len(self.clients) >= self.max_connections:
             self.refused += 1
             self._say(sock, "ERR too many connections")
             sock.close()
@@ -277,6 +279,22 @@ class OperatorServer:
             return True
         except OSError:
             return False
+
+    def _drop_closed(self) -> None:
+        """Drop the clients whose peers have closed: a client that closes and connects again at
+        once must not find its old connection still counted (the loop may not have read the
+        close yet)."""
+        for client in list(self.clients.values()):
+            if b"\n" in client.buffer:
+                continue  # lines still to answer: _read drops it after them
+            try:
+                closed = client.sock.recv(1, socket.MSG_PEEK) == b""
+            except (BlockingIOError, InterruptedError):
+                closed = False
+            except OSError:
+                closed = True
+            if closed:
+                self._drop(client)
 
     def _drop(self, client: _Client, reply: str | None = None) -> None:
         if reply is not None:

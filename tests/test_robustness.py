@@ -117,6 +117,35 @@ def test_tcp_server_drops_over_long_lines_and_limits_connections():
         server.close()
 
 
+def test_a_client_that_closed_is_not_counted_against_one_that_connects_at_once():
+    # The race the loop can lose on a loaded machine: the new connection is served before the
+    # old one's close has been read. Serving only the listener's event forces that order.
+    server = OperatorServer(Target(), config.Operator(port=0, max_connections=1))
+    listening = [(server.selector.get_key(server.listener), 0)]
+    try:
+        first = socket.create_connection(server.server_address[:2], timeout=5)
+        server._serve_events(listening, 1)
+        assert len(server.clients) == 1
+        first.close()
+        with socket.create_connection(server.server_address[:2], timeout=5) as second:
+            server._serve_events(listening, 1)
+            assert len(server.clients) == 1 and server.refused == 0
+            second.sendall(b"STATUS\n")
+            server.serve_until(time.monotonic() + 0.5)
+            assert lines(second)[0].startswith("OK ")
+        # A client still connected is counted: the next one is refused.
+        address = server.server_address[:2]
+        with (
+            socket.create_connection(address, timeout=5),
+            socket.create_connection(address, timeout=5) as fourth,
+        ):
+            server.serve_until(time.monotonic() + 0.2)  # accepts in the order they came
+            assert lines(fourth) == ["ERR too many connections"]
+            assert len(server.clients) == 1 and server.refused == 1
+    finally:
+        server.close()
+
+
 def test_serial_transport_over_a_pty():
     import tty
 
