@@ -140,6 +140,40 @@ def uninterrupted() -> Iterator[None]:
             signal.signal(signum, handler)
 
 
+class HeldSignals:
+    """SIGINT and SIGTERM kept from its making until :meth:`release`, which puts the handlers
+    back and delivers the first one kept: for what a run acquires before its cleanup covers it
+    (a bus half-opened when a signal came would belong to no one, and python-can would warn,
+    a second line on stderr, that it was not shut down)."""
+
+    def __init__(self) -> None:
+        self.kept: list[int] = []
+        self._previous: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {signum: signal.signal(signum, self._keep) for signum in GROUP_SIGNALS}
+
+    def _keep(self, signum: int, frame: object) -> None:
+        self.kept.append(signum)
+
+    def release(self) -> None:
+        """The handlers back; a signal kept acts now, as it would have when it came."""
+        previous, self._previous = self._previous, {}
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if previous and self.kept:
+            signal.raise_signal(self.kept[0])
+
+
+@contextmanager
+def signals_after() -> Iterator[None]:
+    """SIGINT and SIGTERM wait for the block's end, then act (:class:`HeldSignals`)."""
+    held = HeldSignals()
+    try:
+        yield
+    finally:
+        held.release()
+
+
 def pending_signal() -> int | None:
     """The first signal :func:`uninterrupted` kept, if any."""
     return _pending[0] if _pending else None

@@ -29,6 +29,7 @@ from controller.node import SHUTDOWN_KEYS, ControllerNode
 from controller.supervisor import SwitchEvent
 from deploy.bus.buses import Tap, TappedBus, open_bus
 from deploy.bus.faults import wrap as wrap_faults
+from deploy.lifetime import signals_after
 from deploy.record.columns import HIL_COLUMNS
 from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
 from deploy.record.outputs import FIGURE, RunDirectory, output_failed
@@ -92,11 +93,12 @@ class RunSession:
         ``clock``: the node's time [s], which the faults schedule by; ``on_send``/``on_recv``:
         the bus log's taps on the interface (the frames that crossed the wire).
         """
-        bus = open_bus(interface, channel, bitrate=self.scenario.bus.bitrate)
-        if on_send is not None:
-            bus = TappedBus(bus, on_send, on_recv)
-        faulty = wrap_faults(bus, self.scenario.faults, clock, role)
-        self.acquire(faulty, shutdown_bus)
+        with signals_after():  # the bus is the session's before a signal can end the run
+            bus = open_bus(interface, channel, bitrate=self.scenario.bus.bitrate)
+            if on_send is not None:
+                bus = TappedBus(bus, on_send, on_recv)
+            faulty = wrap_faults(bus, self.scenario.faults, clock, role)
+            self.acquire(faulty, shutdown_bus)
         return NodeBus(faulty)
 
     def close(self) -> None:

@@ -139,6 +139,40 @@ def test_ctrl_c_during_start_up_leaves_no_process_and_no_armed_drive(tmp_path):
     assert summary["stop_reason"] == "interrupted by SIGINT"
 
 
+def test_a_processes_run_ended_while_its_children_load_says_so_once(tmp_path):
+    run = Run(tmp_path, "processes")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(run.processes()) < 3:
+        time.sleep(0.05)  # the controller's and the drives' processes exist, loading or begun
+    pids = run.processes()
+    run.process.send_signal(signal.SIGTERM)  # as systemctl stop: the run's process alone
+    code, err = run.end()
+    assert code == 143, err
+    assert one_line(err) == [f"mecanum-hil: interrupted by SIGTERM: outputs in {run.out}/"]
+    assert_gone(pids)
+
+
+def test_a_child_of_a_run_ended_while_it_loads_leaves_the_line_to_the_run(monkeypatch, capsys):
+    import types
+
+    from deploy import entry
+    from deploy.lifetime import PARENT
+
+    def loading(argv):  # the command's modules, interrupted while they load
+        raise entry._TerminatedEarly()
+
+    monkeypatch.setitem(sys.modules, "deploy.cli", types.SimpleNamespace(main=loading))
+    handler = signal.getsignal(signal.SIGTERM)
+    try:
+        monkeypatch.setenv(PARENT, str(os.getppid()))
+        assert entry.main([]) == 0 and capsys.readouterr().err == ""
+        monkeypatch.delenv(PARENT)
+        assert entry.main([]) == 143
+        assert capsys.readouterr().err == "mecanum-hil: interrupted by SIGTERM while starting\n"
+    finally:
+        signal.signal(signal.SIGTERM, handler)
+
+
 def test_the_drives_process_killed_during_start_up_is_named_in_the_summary(tmp_path):
     run = Run(tmp_path, "realtime")
     deadline = time.monotonic() + 60

@@ -23,7 +23,7 @@ import can
 import numpy as np
 
 from deploy.bus.buses import LoopbackServer, open_bus
-from deploy.lifetime import start_child, uninterrupted
+from deploy.lifetime import HeldSignals, start_child, uninterrupted
 from deploy.pacing import Terminated
 from deploy.bus.buslog import CAN_LOG, BusLog
 from deploy.bus.faults import SETTLE_AFTER_STOP
@@ -52,45 +52,27 @@ STARTUP_GRACE = 1.5
 def run_processes(
     scenario: config.Scenario, config_path: Path, out: RunDirectory, noise: bool = True
 ) -> dict[str, Any]:
-    server = LoopbackServer()
-    bus_log = BusLog(out.file(CAN_LOG))
-    start_at = time.monotonic() + STARTUP_GRACE
-    logger_bus = open_bus("remote", server.url)
-    notifier = can.Notifier(logger_bus, [lambda m: bus_log.record(m, time.monotonic() - start_at)])
-    common = [
-        "--interface",
-        "remote",
-        "--channel",
-        server.url,
-        "--out",
-        str(out.path),
-        "--start-at",
-        repr(start_at),
-    ]
-    command = [sys.executable, "-m", "deploy"]
-    env = {"PYTHONUNBUFFERED": "1"}
-    firmware = start_child(
-        [*command, "firmware-sim", str(config_path), *common, *([] if noise else ["--no-noise"])],
-        env=env,
-    )
-    controller = start_child(
-        [
-            *command,
-            "controller",
-            str(config_path),
-            *common,
-            "--operator-port",
-            "0",
-            "--part-of-run",
-        ],
-        env=env,
-        stdout=subprocess.DEVNULL,
-    )
+    # Until the wait below, what is acquired here is not yet in its cleanup's hands: a signal
+    # meanwhile is kept, and acts in the wait, as one during the run does.
+    held = HeldSignals()
+    try:
+        server = LoopbackServer()
+        bus_log = BusLog(out.file(CAN_LOG))
+        start_at = time.monotonic() + STARTUP_GRACE
+        logger_bus = open_bus("remote", server.url)
+        notifier = can.Notifier(
+            logger_bus, [lambda m: bus_log.record(m, time.monotonic() - start_at)]
+        )
+        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise)
+    except BaseException:
+        held.release()
+        raise
     started = time.perf_counter()
     interrupted: KeyboardInterrupt | None = None
     try:
         timeout = STARTUP_GRACE + scenario.duration * 2 + 30
         try:
+            held.release()
             controller_code = controller.wait(timeout=timeout)
         except KeyboardInterrupt as exc:
             # The controller is in a process group of its own: it hears of the signal from us,
@@ -147,6 +129,32 @@ def run_processes(
     if interrupted is not None:
         raise interrupted
     return summary
+
+
+def _start_nodes(
+    config_path: Path,
+    out: RunDirectory,
+    url: str,
+    start_at: float,
+    noise: bool,
+) -> tuple[subprocess.Popen[Any], subprocess.Popen[Any]]:
+    """The simulated drives' and the controller's processes of a --processes run, on the bus
+    served at ``url``, their t = 0 at monotonic ``start_at``."""
+    common = ["--interface", "remote", "--channel", url, "--out", str(out.path),
+              "--start-at", repr(start_at)]  # fmt: skip
+    command = [sys.executable, "-m", "deploy"]
+    env = {"PYTHONUNBUFFERED": "1"}
+    firmware = start_child(
+        [*command, "firmware-sim", str(config_path), *common, *([] if noise else ["--no-noise"])],
+        env=env,
+    )
+    controller = start_child(
+        [*command, "controller", str(config_path), *common, "--operator-port", "0",
+         "--part-of-run"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    return firmware, controller
 
 
 def _wait_out(process: subprocess.Popen[Any], timeout: float) -> int:
