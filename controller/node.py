@@ -15,6 +15,7 @@ clock: each step is given its time.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Mapping
 from enum import Enum
@@ -399,27 +400,28 @@ RAMP_SHARE = 0.8
 """The share of the drives' ramp a period's command may change by (the rest is the lag's)."""
 
 
+def wheel_ramps(scenario: config.Scenario) -> list[float]:
+    """Each wheel's setpoint ramp [rad/s^2] as ``controller.ramp_rate`` gives it (FL, FR, RR,
+    RL); inf where the drives do not ramp (PASSTHROUGH, or no ramp_rate)."""
+    ramp = scenario.controller.ramp_rate
+    if scenario.drive.input_mode == "passthrough" or ramp is None:
+        return [math.inf] * len(WHEELS)
+    scaling = WheelScaling.of(scenario.robot)
+    return [abs(scaling.to_wheel(w, ramp)) for w in WHEELS]
+
+
 def ramp_room(scenario: config.Scenario) -> float | None:
     """How far [rad/s] a wheel's command may change in a period so that the drive's ramp
     reaches it within the period; None where the drives do not ramp."""
-    ramp = scenario.controller.ramp_rate
-    if scenario.drive.input_mode == "passthrough" or ramp is None:
-        return None
-    scaling = WheelScaling.of(scenario.robot)
-    slowest = min(abs(scaling.to_wheel(w, ramp)) for w in WHEELS)
-    return RAMP_SHARE * slowest * scenario.period
+    slowest = min(wheel_ramps(scenario))
+    return None if math.isinf(slowest) else RAMP_SHARE * slowest * scenario.period
 
 
 def build_drive_models(scenario: config.Scenario) -> Compensation:
     """The four drive models of ``controller.*`` (lag, dead time, ramp), fed with the commands
     sent."""
-    settings, robot = scenario.controller, scenario.robot
-    scaling = WheelScaling.of(robot)
-    ramp = settings.ramp_rate
-    if scenario.drive.input_mode == "passthrough" or ramp is None:
-        ramp = float("inf")
+    settings = scenario.controller
     params = [
-        DriveParams(settings.drive_lag, settings.dead_time, abs(scaling.to_wheel(w, ramp)))
-        for w in WHEELS
+        DriveParams(settings.drive_lag, settings.dead_time, ramp) for ramp in wheel_ramps(scenario)
     ]
     return Compensation(params, scenario.period)
