@@ -4,8 +4,9 @@ The node is the hub of the controller's parts: the drive bank (controller/drive_
 in and out, the configuration and its read-back), start-up (controller/startup.py), the fault
 monitor and the wheel watch (controller/monitor.py), the stop (controller/shutdown.py), and the
 control period, which is the node's own: latest encoder estimates -> wheel angles and speeds ->
-odometry pose; the mode supervisor and the unified law; its yaw rate's change bounded by the
-drives' ramp (controller/shaping.py); the dynamic extension (v1, v2) integrated; inverse
+odometry pose; the mode supervisor and the unified law on the reference, joined from where the
+robot starts (controller/join.py); the demand kept within the robot's limits
+(controller/limiter.py); the dynamic extension (v1, v2) integrated; inverse
 kinematics; four Set_Input_Vel frames bounded by ``max_wheel_speed``. Stale encoder data, a
 silent drive, a drive error or a wheel that does not follow its commands stops the robot and
 records why. Every end of a run, the scenario's end included, goes through that same stop (zero
@@ -15,6 +16,7 @@ clock: each step is given its time.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections.abc import Mapping
@@ -27,18 +29,21 @@ from controller.columns import CONTROL_COLUMNS
 from controller.compensation import Compensation, held_input_state, predicted_pose
 from controller.drive_bank import Counters, DriveBank, DriveView, state_name
 from controller.drive_model import DriveParams
+from controller.following import LIMITED, Following
 from controller.form import ModelForm, check_sigma
+from controller.join import Join, plan
+from controller.limiter import DemandLimiter
+from controller.limits import RobotLimits, wheel_ramps
 from controller.monitor import SlipWatch, WheelWatch, fault
 from controller.odometry import Odometry
 from controller.setup import build_law, build_supervisor
-from controller.shaping import YawRateShaper
 from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
 from controller.startup import Phase, Startup
 from controller.supervisor import ModeController
-from controller.trajectories import Reference, SigmaSchedule
+from controller.trajectories import Reference, Sample, SigmaSchedule
 from mecanum import config
 from mecanum.errors import SafetyError, SingularityError, StartupError
-from mecanum.kinematics import WHEELS, forward, inverse
+from mecanum.kinematics import WHEELS, body_to_world, forward, inverse
 from mecanum.protocol import Codec, Command, WheelScaling
 
 __all__ = [
@@ -58,6 +63,7 @@ body's velocity (v1, v2) [m/s] as the encoders measure it (the forward kinematic
 measured wheel speeds, beside the extension's commanded v1, v2), and the node time the odometry
 pose refers to [s] (its newest encoder sample; older than the row when frames were lost)."""
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
+log = logging.getLogger(__name__)
 
 
 class NodeState(Enum):
@@ -105,7 +111,8 @@ class ControllerNode:
         self._max_wheel_speed = robot.max_wheel_speed
         start = scenario.initial_state
         self.odometry = Odometry(self.geometry, (start.x, start.y, start.theta))
-        self.v1, self.v2 = start.v1, start.v2
+        self.v1 = self.v2 = 0.0
+        """The dynamic extension [m/s]: from the encoders' first readings on."""
         self.state = NodeState.STARTING
         self.startup = Startup(self.bank)
         self.shutdown = Shutdown(self.bank)
@@ -125,8 +132,17 @@ class ControllerNode:
         self._held: tuple[float, float, float] | None = None
         """The input (u1, u2, u3) held over the last period, None before the first and after a
         pause."""
-        self.shaper = YawRateShaper(self.geometry, self.period, ramp_room(scenario))
-        """The yaw rate's change bounded by the drives' ramp (controller/shaping.py)."""
+        settings = scenario.limits
+        self.robot_limits = RobotLimits.of(scenario)
+        self.limiter = DemandLimiter(self.robot_limits if settings.enabled else None)
+        """The law's demand kept within the robot's limits (controller/limiter.py)."""
+        self.join: Join | None = None
+        """The way onto the reference from where the robot started or resumed."""
+        self._joining = settings.enabled and settings.join
+        """Plan a join at the next running period."""
+        self.following = Following(scenario)
+        self.limited_reason: str | None = None
+        """Why a run that reached its end could not follow (ended_by 'limited'), or None."""
 
     # -- what the runners and the summary read ---------------------------------------------
     @property
@@ -233,6 +249,7 @@ class ControllerNode:
                 raise
             except SafetyError as exc:  # the bus refused the configuration
                 return self.safe_stop(str(exc), t)
+            self._track_coasting()
             if started:
                 self.state = NodeState.RUNNING
             elif self.startup.phase is Phase.ARMING:
@@ -242,14 +259,15 @@ class ControllerNode:
         if reason is not None:
             return self.safe_stop(reason, t)
         if self.tau >= self.scenario.duration - 1e-9:
-            return self.safe_stop(None, t)
+            return self._end(t)
         with self._lock:
             pause, override = self._pause_requested, self._mode_override
         if pause:
             if self.state is NodeState.RUNNING:
                 self.v1 = self.v2 = 0.0
                 self._held = None
-                self.shaper.reset()
+                self.limiter.reset()
+                self._joining = self.scenario.limits.enabled and self.scenario.limits.join
             self.state = NodeState.PAUSED
             self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
             return None
@@ -263,10 +281,14 @@ class ControllerNode:
 
     def _control(self, t: float, override: int | None) -> tuple[float, ...]:
         tau, h = self.tau, self.period
-        sample = self.reference(tau)
         requested = self.schedule(tau) if override is None else override
         (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
         px, py, theta = self.odometry.update(self.bank.wheel_angles())
+        measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
+        v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
+        if self.running_steps == 0 or self._held is None:
+            self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
+        sample = self._joined(self.reference(tau))
         x = [px, py, theta, self.v1, self.v2]
         compensation, law_time, law_sample = self.compensation, tau, sample
         if compensation is not None:
@@ -278,14 +300,15 @@ class ControllerNode:
                 x = held_input_state(self.law.model.dynamics, law_time, x, self._held, 0.5 * h)
                 sample_time += 0.5 * h
             if sample_time != tau:
-                law_sample = self.reference(sample_time)
+                law_sample = self._joined(self.reference(sample_time))
         else:
             self._watched(t)
 
         with self._lock:
             decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
         theta_ref = decision.orientation(sample)
-        u1, u2, u3 = self.shaper.step(x, (u1, u2, u3))
+        limiter = self.limiter
+        u1, u2, u3 = limiter.step(x[3], x[4], (u1, u2, u3))
         wheels = inverse(self.geometry, self.v1, self.v2, u3)
         peak = max(abs(wheels[0]), abs(wheels[1]), abs(wheels[2]), abs(wheels[3]))
         limit = self._max_wheel_speed
@@ -296,7 +319,7 @@ class ControllerNode:
             scale = limit / peak
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
-            self.shaper.yaw_rate = u3  # what was sent: the next period's change counts from it
+            limiter.yaw_rate = u3  # what was sent: the next period's change counts from it
         if compensation is not None:
             compensation.expect_heading(heading + u3 * h)
             yaw_slope = compensation.yaw_acceleration(u3)
@@ -309,16 +332,61 @@ class ControllerNode:
         self._send_wheels(wheels, t)
         self._held = (u1, u2, u3)
         self._last_sigmas = (requested, decision.sigma, theta_ref[0])
-        measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
-        v1_meas, v2_meas, _ = forward(self.geometry, *measured)
+        join = self.join
+        scenario_sample = sample if join is None or tau >= join.end else self.reference(tau)
+        error = math.hypot(px - scenario_sample.x[0], py - scenario_sample.y[0])
+        self.following.note(tau, clipped or limiter.scale < 1.0, error)
         row = (
-            tau, requested, decision.sigma, sample.x[0], sample.y[0], sample.theta[0], theta_ref[0],
-            px, py, theta, self.v1, self.v2, u1, u2, u3, *wheels, *measured, v1_meas, v2_meas,
-            self.bank.odometry_at(t),
+            tau, requested, decision.sigma, scenario_sample.x[0], scenario_sample.y[0],
+            scenario_sample.theta[0], theta_ref[0], px, py, theta, self.v1, self.v2, u1, u2, u3,
+            *wheels, *measured, v1_meas, v2_meas, self.bank.odometry_at(t),
         )  # fmt: skip
         self.v1 += u1 * h
         self.v2 += u2 * h
         self.running_steps += 1
+        return row
+
+    def _start_motion(
+        self, tau: float, pose: tuple[float, float, float], twist: tuple[float, float, float]
+    ) -> None:
+        """The extension from the encoders' readings (the robot may be moving: a start from
+        motion, or coasting through start-up), and the join planned from there."""
+        v1, v2, w = twist
+        self.v1, self.v2 = v1, v2
+        self.limiter.reset(w)
+        if not self._joining:
+            return
+        self._joining = False
+        vx, vy = body_to_world(pose[2], v1, v2)
+        share = self.scenario.limits.join_share
+        self.join = plan(
+            self.reference, tau, pose, (vx, vy, w), self.robot_limits, self.scenario.gains, share
+        )
+        if self.join is not None:
+            self.following.join_planned_end = self.join.end
+            log.info(
+                "joining the reference from %.3f m off in %.2f s",
+                math.hypot(*self.join.position),
+                self.join.duration,
+            )
+
+    def _track_coasting(self) -> None:
+        """The odometry from the drives' first encoder readings on: a robot that starts moving
+        rolls through start-up, its drives IDLE."""
+        if all(drive.encoder_at is not None for drive, _ in self._feedback):
+            self.odometry.update(self.bank.wheel_angles())
+
+    def _joined(self, sample: Sample) -> Sample:
+        return sample if self.join is None else self.join.apply(sample)
+
+    def _end(self, t: float) -> tuple[float, ...] | None:
+        """The scenario's end: the normal stop, 'limited' when the robot could not follow."""
+        verdict = self.following.verdict()
+        row = self.safe_stop(None, t)
+        if verdict is not None:  # the command that ran the node says it once, at its end
+            log.info("%s", verdict)
+            self.shutdown.ended_by = LIMITED
+            self.limited_reason = verdict
         return row
 
     def _predicted_state(self, t: float, x: list[float]) -> list[float]:
@@ -351,9 +419,6 @@ class ControllerNode:
         if reason is not None:
             raise SafetyError(reason)
         return shifts, offsets
-
-    def _label(self, node: int) -> str:
-        return self.bank.label(node)
 
     # -- the stop --------------------------------------------------------------------------
     def safe_stop(
@@ -394,27 +459,6 @@ class ControllerNode:
         self.bank.send_wheels(wheels, t)
         if self.models.started:
             self.models.sent(t, wheels)
-
-
-RAMP_SHARE = 0.8
-"""The share of the drives' ramp a period's command may change by (the rest is the lag's)."""
-
-
-def wheel_ramps(scenario: config.Scenario) -> list[float]:
-    """Each wheel's setpoint ramp [rad/s^2] as ``controller.ramp_rate`` gives it (FL, FR, RR,
-    RL); inf where the drives do not ramp (PASSTHROUGH, or no ramp_rate)."""
-    ramp = scenario.controller.ramp_rate
-    if scenario.drive.input_mode == "passthrough" or ramp is None:
-        return [math.inf] * len(WHEELS)
-    scaling = WheelScaling.of(scenario.robot)
-    return [abs(scaling.to_wheel(w, ramp)) for w in WHEELS]
-
-
-def ramp_room(scenario: config.Scenario) -> float | None:
-    """How far [rad/s] a wheel's command may change in a period so that the drive's ramp
-    reaches it within the period; None where the drives do not ramp."""
-    slowest = min(wheel_ramps(scenario))
-    return None if math.isinf(slowest) else RAMP_SHARE * slowest * scenario.period
 
 
 def build_drive_models(scenario: config.Scenario) -> Compensation:

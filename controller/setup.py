@@ -4,9 +4,14 @@ from __future__ import annotations
 
 from controller.form import ModelForm
 from controller.law import OutputGains, UnifiedLaw
+from controller.limits import RobotLimits
 from controller.models import MecanumModel
 from controller.supervisor import ModeSupervisor
+from controller.trajectories import Reference
 from mecanum import config
+
+GATE_STEP = 0.05
+"""The step the reference's top speed is looked for at [s]."""
 
 
 def mecanum_gains(gains: config.Gains) -> OutputGains:
@@ -25,5 +30,19 @@ def build_law(scenario: config.Scenario, model: ModelForm | None = None) -> Unif
 
 def build_supervisor(scenario: config.Scenario) -> ModeSupervisor:
     return ModeSupervisor(
-        scenario.supervisor, scenario.robot.geometry, scenario.robot.max_wheel_speed
+        scenario.supervisor,
+        scenario.robot.geometry,
+        scenario.robot.max_wheel_speed,
+        gate_yaw_rate(scenario),
     )
+
+
+def gate_yaw_rate(scenario: config.Scenario) -> float:
+    """``supervisor.max_yaw_rate``, or where absent the robot's own (RobotLimits.gate_yaw_rate)
+    on the reference's top speed over the run [rad/s]."""
+    if scenario.supervisor.max_yaw_rate is not None:
+        return scenario.supervisor.max_yaw_rate
+    reference = Reference(scenario.trajectory)
+    steps = int(scenario.duration / GATE_STEP) + 1
+    top = max(reference(k * GATE_STEP).speed for k in range(steps))
+    return float(f"{RobotLimits.of(scenario).gate_yaw_rate(top):.3g}")

@@ -108,9 +108,16 @@ class ModeSupervisor:
     """Turns the requested sigma into the active sigma and the orientation target."""
 
     def __init__(
-        self, limits: config.Supervisor, geometry: Geometry, max_wheel_speed: float
+        self,
+        limits: config.Supervisor,
+        geometry: Geometry,
+        max_wheel_speed: float,
+        max_yaw_rate: float,
     ) -> None:
+        """``max_yaw_rate``: the gate on energy-saving mode's yaw rate [rad/s]
+        (controller/setup.py resolves ``limits.max_yaw_rate``)."""
         self.limits = limits
+        self.max_yaw_rate = max_yaw_rate
         self.geometry = geometry
         self.max_wheel_speed = max_wheel_speed
         self.phase: Phase | None = None
@@ -214,8 +221,8 @@ class ModeSupervisor:
             u3 = probe()[2]
         except SingularityError:
             return ("a regular decoupling matrix",)
-        if abs(u3) > limits.max_yaw_rate:
-            return ("yaw rate {:.2f} rad/s <= {} rad/s", abs(u3), limits.max_yaw_rate)
+        if abs(u3) > self.max_yaw_rate:
+            return ("yaw rate {:.2f} rad/s <= {} rad/s", abs(u3), self.max_yaw_rate)
         peak = max(abs(w) for w in inverse(self.geometry, v1, v2, u3))
         if peak > self.max_wheel_speed:
             return ("wheel speed {:.1f} rad/s <= {} rad/s", peak, self.max_wheel_speed)
@@ -230,8 +237,8 @@ class ModeSupervisor:
             u3 = probe()[2]
         except SingularityError:
             return "singular decoupling matrix"
-        if abs(u3) > 2.0 * limits.max_yaw_rate:
-            return f"yaw rate {abs(u3):.2f} rad/s above {2.0 * limits.max_yaw_rate} rad/s"
+        if abs(u3) > 2.0 * self.max_yaw_rate:
+            return f"yaw rate {abs(u3):.2f} rad/s above {2.0 * self.max_yaw_rate} rad/s"
         return None
 
 

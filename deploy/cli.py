@@ -151,7 +151,7 @@ def _run(args: argparse.Namespace) -> int:
             summary = run.run(progress=update)
     _print_run(summary, out.path)
     _hold_viewer(telemetry)
-    return 0 if summary.get("stop_reason") is None else 1
+    return 0 if summary.get("stop_reason") is None and not summary.get("limited") else 1
 
 
 def _print_run(summary: dict[str, object], path: Path) -> None:
@@ -164,6 +164,8 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
     )
     if summary.get("stop_reason"):
         print(f"stopped: {summary['stop_reason']}")
+    elif summary.get("limited"):
+        print(f"warning: {summary['limited']}", file=sys.stderr)
     print(f"outputs in {path}/: trace.csv summary.json can.log figure.png run.rrd")
 
 
@@ -201,6 +203,10 @@ def _controller(args: argparse.Namespace) -> int:
         f"controller: {summary['ended_by']} after {summary['simulated']:.2f} s of the scenario, "
         f"{confirmed} of {len(idle)} drives confirmed IDLE; outputs in {out.path}/"
     )
+    if summary.get("limited"):
+        if not args.part_of_run:  # else the run says it
+            print(f"warning: {summary['limited']}", file=sys.stderr)
+        return 1
     return 0 if summary["all_idle"] else 1
 
 
@@ -482,7 +488,11 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from controller.feasibility import check
+
     scenario = config.load(args.config)
+    for line in check(scenario, Path(args.config).name):
+        print(f"warning: {line}", file=sys.stderr)
     resolved = scenario.model_dump(mode="json")
     if not args.get:
         print(json.dumps(resolved, indent=2))

@@ -17,6 +17,7 @@ What it runs on is the session's:
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
@@ -210,7 +211,9 @@ class RunSession:
 
 
 CONTROLLER_SUMMARY_KEYS = (
-    "clipped_commands", "shaped_commands", "send_retries", "foreign_frames", "energy_measured",
+    "clipped_commands", "shaped_commands", "limited_commands", "limited_share", "min_scale",
+    "join", "join_end", "rms_after_join", "limited", "send_retries", "foreign_frames",
+    "energy_measured",
     "stop_reason", "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch",
     "encoder_disagreement", "encoder_disagreement_window", "operator_refused",
     "error", "deadline_misses", "jitter_ms",
@@ -230,7 +233,13 @@ def controller_figures(
         "frames_tx": counters.frames_tx,
         "frames_rx": counters.frames_rx,
         "clipped_commands": counters.clipped_commands,
-        "shaped_commands": node.shaper.shaped,
+        "shaped_commands": node.limiter.shaped,
+        "min_scale": node.limiter.min_scale,
+        "join": None
+        if node.join is None
+        else {"duration": node.join.duration, "distance": math.hypot(*node.join.position)},
+        "limited": node.limited_reason,
+        **node.following.figures(),
         "send_retries": counters.send_retries,
         "bad_frames": dict(counters.bad_frames),
         "foreign_frames": dict(counters.foreign_frames),

@@ -51,6 +51,7 @@ def blocks() -> list[Block]:
         campaigns,
         compensation_cases,
         frame_loss_cases,
+        join_cases,
         noise_and_compensation,
         plant_cases,
         simulation,
@@ -62,6 +63,7 @@ def blocks() -> list[Block]:
         *compensation_cases.BLOCKS,
         *plant_cases.BLOCKS,
         *frame_loss_cases.BLOCKS,
+        *join_cases.BLOCKS,
         *campaigns.BLOCKS,
     ]
 

@@ -339,8 +339,12 @@ class Supervisor(Section):
     fallback_sagittal_speed: Real = _field(
         0.15, "Energy-saving mode falls back to dexterous below this |v1| [m/s].", gt=0
     )
-    max_yaw_rate: Real = _field(
-        2.0, "Energy-saving mode is activated only if its yaw rate stays below [rad/s].", gt=0
+    max_yaw_rate: Real | None = _field(
+        None,
+        "Energy-saving mode is activated only if its yaw rate stays below [rad/s]; absent: "
+        "derived from the robot (controller/limits.py: the yaw rate whose centripetal "
+        "acceleration at the reference's top speed the law's grip allows).",
+        gt=0,
     )
 
     @model_validator(mode="after")
@@ -350,6 +354,58 @@ class Supervisor(Section):
                 "fallback_sagittal_speed must be below min_sagittal_speed (hysteresis)"
             )
         return self
+
+
+class Limits(Section):
+    """What the law may ask of the robot (controller/limits.py): every period the demand (the
+    position's acceleration and the yaw rate's change, and the wheel speeds and torques they
+    imply) is kept within the floor's grip, the drives' ramp and current limit, and
+    ``robot.max_wheel_speed``; a start off the reference is joined along a planned way.
+
+    The robot's mass, yaw inertia, centre of mass, wheel inertia, floor friction and rolling
+    resistance are read from ``plant`` (the robot, simulated or real), the current limit, torque
+    constant and friction from ``drive``, the ramp from ``controller.ramp_rate``.
+    """
+
+    enabled: bool = _field(
+        True, "Keep the law's demand within the robot's limits; false: the law as the paper has it."
+    )
+    grip_margin: Real = _field(
+        0.7,
+        "Share of the floor's grip (plant.friction_coefficient times each wheel's load) a wheel "
+        "may be asked for [-].",
+        gt=0,
+        le=1,
+    )
+    current_margin: Real = _field(
+        0.8, "Share of the drives' torque at drive.current_limit a wheel may be asked for [-].",
+        gt=0, le=1,
+    )  # fmt: skip
+    join: bool = _field(
+        True,
+        "Plan the way from where the robot starts (and resumes) onto the reference: the "
+        "reference carries an offset that decays to zero within the robot's limits.",
+    )
+    join_share: Real = _field(
+        0.6,
+        "Share of the robot's acceleration and yaw acceleration the join plans with (the rest "
+        "is the law's feedback's, the noise's and the reference's own) [-].",
+        gt=0,
+        le=1,
+    )
+    max_limited_share: Real = _field(
+        0.05,
+        "A run in which more than this share of the periods after settle_time had its demand "
+        "scaled ends 'limited' (exit 1) [-].",
+        ge=0,
+        le=1,
+    )
+    max_rms_error: Real | None = _field(
+        0.05,
+        "A run whose position error (odometry against the reference) after settle_time and "
+        "after the join has a larger RMS ends 'limited' (exit 1) [m]; null: no bound.",
+        gt=0,
+    )
 
 
 class Energy(Section):
@@ -628,6 +684,7 @@ class Scenario(Section):
     noise: Noise | None = _field(None, "Actuation noise; absent means none.")
     controller: ControllerSettings = _field(ControllerSettings(), "Loop rate and safety bounds.")
     supervisor: Supervisor = _field(Supervisor(), "When energy-saving mode may be active.")
+    limits: Limits = _field(Limits(), "What the law may ask of the robot.")
     energy: Energy = _field(Energy(), "The power proxy of the energy figures.")
     drive: Drive = _field(Drive(), "The motor drives and their simulation.")
     plant: Plant = _field(Plant(), "The robot the simulated drives move.")

@@ -28,6 +28,7 @@ BASE_LAG = BASE["controller"]["drive_lag"]
 def dynamic(**sections):
     data = scenario_data(**sections)
     data["plant"]["model"] = "dynamic"
+    data["initial_state"].update(v1=0.0, v2=0.0)  # the rig's axes start at rest
     return config.validate(data)
 
 
@@ -297,6 +298,8 @@ def _slippery(ramp_rate: float | None) -> dict:
     data.update(duration=20.0, settle_time=10.0)
     data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] < 20.0]
     data["controller"]["ramp_rate"] = ramp_rate
+    # Not told the ramp, the law as the paper has it: no limits, no join
+    data["limits"] = {"enabled": ramp_rate is not None}
     return data
 
 
@@ -330,7 +333,9 @@ def test_a_yaw_rate_kept_within_the_drives_ramp_keeps_the_floors_grip():
 
     figures = {}
     for ramp_rate in (None, 30.1):  # as slippery.yaml: what identify measures of its drives
-        run = InProcessRun(config.validate(_slippery(ramp_rate)), None, noise=False, operator=False)
+        data = _slippery(ramp_rate)
+        data["settle_time"] = 14.0  # after the join onto the circle (12.7 s on this floor)
+        run = InProcessRun(config.validate(data), None, noise=False, operator=False)
         figures[ramp_rate] = run.run()
     stepped, shaped = figures[None], figures[30.1]
     assert shaped["stop_reason"] is None and shaped["shaped_commands"] > 0

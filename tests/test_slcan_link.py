@@ -205,7 +205,9 @@ zero), so a fault injected from then on meets the run, not its start."""
 
 def controller_run(adapter, tmp_path, fault, **overrides):
     """A short real-time controller run through python-can's slcan; ``fault`` once it runs."""
-    scenario = config.validate(short(4.0, **overrides))
+    data = short(4.0, **overrides)
+    data["initial_state"].update(v1=0.0, v2=0.0)  # at rest: a turning drive is a running run
+    scenario = config.validate(data)
     done = threading.Event()
 
     def inject():

@@ -28,8 +28,13 @@ from dataclasses import dataclass
 
 from mecanum import config
 from mecanum.kinematics import WHEELS, Wheel
+from mecanum.loads import GRAVITY, static_loads, wheel_position
 
-GRAVITY = 9.80665  # [m/s^2]
+__all__ = [
+    "GRAVITY", "ROLLER_AXES", "Contact", "contacts", "normal_loads", "rolling_direction",
+    "wheel_position",
+]  # fmt: skip
+
 _H = 1.0 / math.sqrt(2.0)
 ROLLER_AXES: dict[Wheel, tuple[float, float]] = {
     Wheel.FL: (_H, -_H),
@@ -46,35 +51,12 @@ def rolling_direction(wheel: Wheel) -> tuple[float, float]:
     return (-ay, ax) if -ay > 0 else (ay, -ax)
 
 
-def wheel_position(robot: config.Robot, wheel: Wheel) -> tuple[float, float]:
-    """(x_i, y_i) [m] of the wheel's contact, body frame."""
-    lx, ly = robot.half_length, robot.half_width
-    return {
-        Wheel.FL: (lx, ly),
-        Wheel.FR: (lx, -ly),
-        Wheel.RR: (-lx, -ly),
-        Wheel.RL: (-lx, ly),
-    }[wheel]
-
-
 def normal_loads(scenario: config.Scenario) -> tuple[float, float, float, float]:
-    """Each wheel's share of the weight [N] (FL, FR, RR, RL).
-
-    Four supports carry a rigid body statically indeterminately; on a flat floor with equally
-    stiff wheels the loads are bilinear in the centre of mass (cx, cy), which balances the weight
-    and both of its moments: N_i = m g / 4 (1 + cx x_i / lx^2 + cy y_i / ly^2). On blocks: none.
-    """
+    """Each wheel's share of the weight [N] (FL, FR, RR, RL): the static loads
+    (:func:`mecanum.loads.static_loads`); on blocks, none."""
     if scenario.plant.on_blocks:
         return (0.0, 0.0, 0.0, 0.0)
-    robot, plant = scenario.robot, scenario.plant
-    cx, cy = plant.com_offset
-    lx, ly = robot.half_length, robot.half_width
-    quarter = plant.mass * GRAVITY / 4.0
-    loads = []
-    for wheel in WHEELS:
-        x, y = wheel_position(robot, wheel)
-        loads.append(quarter * (1.0 + cx * x / lx**2 + cy * y / ly**2))
-    return loads[0], loads[1], loads[2], loads[3]
+    return static_loads(scenario.robot, scenario.plant)
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,11 @@ class KinematicDrivetrain:
         """[Nm/(rev/s^2)], as the firmware counts an inertia."""
         start = scenario.initial_state
         self.x, self.y, self.theta = start.x, start.y, start.theta
-        self.motor_speed = [0.0] * 4
+        moving = inverse(self.geometry, start.v1, start.v2, 0.0)
+        self.motor_speed = [self.scaling.to_motor(w, moving[w]) for w in WHEELS]
+        """The scenario's initial velocity is the robot's [rev/s at the motor]."""
+        if scenario.plant.on_blocks:
+            self.motor_speed = [0.0] * 4
         self.motor_angle = [0.0] * 4
         self.motor_torque = [0.0] * 4
         self.mean_speed = [0.0] * 4
@@ -68,6 +72,8 @@ class KinematicDrivetrain:
         """The floor couples the wheels; on blocks each turns alone."""
         self._lags: dict[tuple[float, float], float] = {}
         self._energy = dict.fromkeys(("electrical", "copper", "motor_friction"), 0.0)
+        self._initial_kinetic = self._kinetic()
+        """What the scenario's initial velocity gave the robot [J]: the account counts from it."""
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -140,6 +146,10 @@ class KinematicDrivetrain:
             means[3] * f[3] * dt,
         )
 
+    def _kinetic(self) -> float:
+        """The lumped inertias' kinetic energy [J]."""
+        return 0.5 * self.motor_inertia * sum((TWO_PI * w) ** 2 for w in self.motor_speed)
+
     def telemetry(self) -> tuple[float, ...]:
         motor = self.motor
         powers = [
@@ -151,7 +161,7 @@ class KinematicDrivetrain:
     def account(self) -> dict[str, float]:
         """The energy account [J]: the kinetic energy is the lumped inertias' (the robot's
         mass among them), the ideal loop's; no floor, no rollers, no slip."""
-        kinetic = 0.5 * self.motor_inertia * sum((TWO_PI * w) ** 2 for w in self.motor_speed)
+        kinetic = self._kinetic() - self._initial_kinetic
         return balance(
             {
                 **self._energy,

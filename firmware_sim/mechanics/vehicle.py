@@ -32,7 +32,7 @@ from firmware_sim.electrical import COULOMB_SMOOTHING
 from firmware_sim.mechanics import TWO_PI, TorqueLaw, balance
 from firmware_sim.mechanics.contact import Contact, contacts
 from mecanum import config
-from mecanum.kinematics import WHEELS
+from mecanum.kinematics import WHEELS, inverse
 from mecanum.noise import VelocityDisturbance
 
 
@@ -72,10 +72,14 @@ class Vehicle:
         """The body's mass matrix at the wheels' centre, upper triangle by rows."""
         start = scenario.initial_state
         self.x, self.y, self.theta = start.x, start.y, start.theta
-        self.u = self.v = self.w = 0.0
-        self.omega = [0.0] * 4
+        self.u, self.v, self.w = start.v1, start.v2, 0.0
+        """The scenario's initial velocity is the body's, the wheels rolling with it."""
+        self.omega = list(inverse(robot.geometry, start.v1, start.v2, 0.0))
         """Wheel speeds [rad/s]."""
-        self.motor_speed = [0.0] * 4
+        if self.on_blocks:
+            self.u = self.v = 0.0
+            self.omega = [0.0] * 4
+        self.motor_speed = [k * om for k, om in zip(self.to_motor, self.omega, strict=True)]
         self.motor_angle = [0.0] * 4
         self.motor_torque = [0.0] * 4
         self.mean_speed = [0.0] * 4
@@ -103,6 +107,8 @@ class Vehicle:
             ("electrical", "copper", "motor_friction", "rolling", "roller", "slip", "disturbance"),
             0.0,
         )
+        self._initial_kinetic = self.kinetic_energy()
+        """What the scenario's initial velocity gave the robot [J]: the account counts from it."""
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -296,7 +302,7 @@ class Vehicle:
         return (*self.slip, *self.rolling_speed, *self.power)
 
     def account(self) -> dict[str, float]:
-        return balance({**self._energy, "kinetic": self.kinetic_energy()})
+        return balance({**self._energy, "kinetic": self.kinetic_energy() - self._initial_kinetic})
 
 
 def _step_constants(
