@@ -20,7 +20,11 @@ class ReceiveTally(Protocol):
 
 
 def pending_frames(bus: can.BusABC, codec: Codec, tally: ReceiveTally) -> Iterator[Frame]:
-    """The frames waiting on ``bus``, decoded; a malformed one is counted by kind and skipped."""
+    """The frames waiting on ``bus``, decoded; a malformed one is counted by kind and skipped.
+
+    A receive without waiting that returns None ends them: ``bus`` must then have nothing its
+    filters pass waiting (python-can's virtual bus returns None at a frame they reject:
+    deploy.bus.buses.FilteredVirtualBus looks past it)."""
     recv, decode, bad_frames = bus.recv, codec.decode, tally.bad_frames
     while True:
         try:

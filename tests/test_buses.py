@@ -1,14 +1,16 @@
 """The SocketCAN send path's handling of a full transmit queue (ENOBUFS), which python-can's
-virtual bus never produces: an interface that refuses a few frames stands in for the kernel."""
+virtual bus never produces: an interface that refuses a few frames stands in for the kernel;
+the virtual bus's receive past the frames its filters reject."""
 
 from __future__ import annotations
 
 import errno
+import queue
 
 import can
 import pytest
 
-from deploy.bus.buses import QueueWaitingBus, open_bus, unique_channel
+from deploy.bus.buses import FilteredVirtualBus, QueueWaitingBus, open_bus, unique_channel
 from mecanum.errors import BusError
 
 
@@ -87,3 +89,53 @@ def test_a_send_on_a_lost_interface_is_a_bus_error_naming_it() -> None:
         assert bus.inner.attempts == 1
     finally:
         bus.shutdown()
+
+
+def foreign(can_id: int = 0x141) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=bytes(8), is_extended_id=False)
+
+
+def test_a_receive_without_waiting_looks_past_the_frames_the_filters_reject() -> None:
+    channel = unique_channel()
+    sender, reader = open_bus("virtual", channel), open_bus("virtual", channel)
+    try:
+        assert isinstance(reader, FilteredVirtualBus)
+        reader.set_filters([{"can_id": 0x00D, "can_mask": 0x7FF, "extended": False}])
+        for message in (foreign(), foreign(0x12345), frame(), foreign(), frame(), foreign()):
+            sender.send(message)
+        received = [reader.recv(0.0), reader.recv(0.0), reader.recv(0.0)]
+        assert [m.arbitration_id if m else None for m in received] == [0x00D, 0x00D, None]
+        assert reader.queue.empty()  # the rejected ones taken too, the last by the None
+        sender.send(foreign())
+        assert reader.recv(0.05) is None  # a wait goes on past them as python-can's does
+    finally:
+        sender.shutdown()
+        reader.shutdown()
+
+
+class Endless(queue.Queue[can.Message]):
+    """A queue whose frames come back as soon as they are taken: a device sending faster than
+    the reader reads."""
+
+    def get(self, block: bool = True, timeout: float | None = None) -> can.Message:
+        message = super().get(block, timeout)
+        self.put(message)
+        return message
+
+
+def test_frames_that_keep_arriving_do_not_hold_a_receive_without_waiting() -> None:
+    reader = open_bus("virtual", unique_channel())
+    try:
+        assert isinstance(reader, FilteredVirtualBus)
+        reader.set_filters([{"can_id": 0x00D, "can_mask": 0x7FF, "extended": False}])
+        endless: Endless = Endless()
+        reader.channel[reader.channel.index(reader.queue)] = endless
+        reader.queue = endless
+        for _ in range(3):
+            reader.queue.put(foreign())
+        assert reader.recv(0.0) is None  # the three waiting looked at, then the next call's
+        reader.queue.put(frame())
+        received = [reader.recv(0.0) for _ in range(2)]
+        assert [m.arbitration_id if m else None for m in received] == [0x00D, 0x00D]
+    finally:
+        reader.shutdown()

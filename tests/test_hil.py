@@ -21,7 +21,7 @@ from deploy.runs.lockstep import InProcessRun
 from mecanum import config
 from mecanum.errors import StartupError
 from mecanum.kinematics import WHEELS
-from mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling
+from mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling, make_id
 from tests.conftest import CONFIG, LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -360,3 +360,52 @@ def test_a_controller_alone_writes_the_runs_summary_and_stops_on_the_wire(tmp_pa
     assert summary["rms_position_error"] == pytest.approx(lockstep["rms_position_error"], abs=0.02)
     assert (out / "figure.png").stat().st_size > 0
     assert_stopped_on_the_wire(out / "can.log")
+
+
+class ForeignDevice:
+    """Another device on the run's virtual bus: a heartbeat of node 10 (no drive of the robot's)
+    every 1/``rate`` s of the run's clock, each sent before the drives step past its time."""
+
+    def __init__(self, run: InProcessRun, rate: float = 200.0) -> None:
+        self.bus = open_bus("virtual", run.channel)
+        self.message = can.Message(
+            arbitration_id=make_id(10, 1), data=bytes(8), is_extended_id=False
+        )
+        self.interval = 1.0 / rate
+        self.due = 0.5 * self.interval  # between the controller's periods, never on one
+        self.sent = 0
+        step_firmware = run._step_firmware
+
+        def step(t: float) -> None:
+            while self.due <= t:
+                self.bus.send(self.message)
+                self.sent += 1
+                self.due += self.interval
+            step_firmware(t)
+
+        run._step_firmware = step
+
+
+def test_a_foreign_device_on_the_bus_changes_nothing_the_controller_reads(tmp_path):
+    # The controller's filters reject the device's frames; python-can's virtual bus returned
+    # None at each of them, which ended the drain: the run stopped 0.3 s into the line, the
+    # wheel watch naming node 0.
+    data = config.load(CONFIG / "line.yaml").model_dump(mode="json")
+    data.update(duration=6.0, settle_time=2.0)
+    data["sigma"]["switches"] = []
+    scenario = config.validate(data)
+    outputs = {}
+    for foreign in (False, True):
+        out = RunDirectory(tmp_path / f"foreign-{foreign}")
+        out.begin()
+        run = InProcessRun(scenario, out, noise=False, operator=False)
+        device = ForeignDevice(run) if foreign else None
+        try:
+            summary = run.run()
+        finally:
+            if device is not None:
+                device.bus.shutdown()
+        assert summary["stop_reason"] is None, summary["stop_reason"]
+        outputs[foreign] = [(out.path / name).read_bytes() for name in ("trace.csv", "can.log")]
+    assert device is not None and device.sent >= 200 * 6
+    assert outputs[True] == outputs[False]  # byte for byte

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from mecanum.errors import BusError, ConfigError
 
@@ -30,6 +31,8 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs:
             from deploy.bus.datagram import DatagramHost, open_datagram
 
             return DatagramHost() if interface == "datagram-host" else open_datagram(channel)
+        if interface == "virtual":
+            return FilteredVirtualBus(channel, **kwargs)
         bus = can.Bus(interface=interface, channel=channel, **kwargs)
         if interface == "remote":
             return RemoteLinkBus(bus)
@@ -46,6 +49,28 @@ def unique_channel(prefix: str = "mecanum-hil") -> str:
 
 
 Tap = Callable[[can.Message], None]
+
+
+class FilteredVirtualBus(VirtualBus):  # type: ignore[misc]
+    """python-can's virtual bus, whose receive without waiting looks past the frames its filters
+    reject.
+
+    python-can applies a virtual bus's filters in ``BusABC.recv``: with ``timeout=0`` it takes
+    one frame from the queue and, when the filters reject it, returns None at once, although
+    frames they pass may wait behind it. A reader that takes None for an empty queue (every
+    node's drain) then falls a frame behind for each frame of another device on the bus. Here
+    a zero timeout looks at every frame waiting when it was called, at most: frames that keep
+    arriving cannot hold the caller (they are the next call's).
+    """
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if timeout is None or timeout > 0:
+            return super().recv(timeout)  # python-can goes on past a rejected frame until then
+        for _ in range(max(1, self.queue.qsize())):  # one frame taken from the queue each
+            message = super().recv(0.0)
+            if message is not None:
+                return message
+        return None
 
 
 class ForwardingBus(can.BusABC):  # type: ignore[misc]
