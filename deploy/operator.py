@@ -5,6 +5,12 @@
 Every line is answered ``OK ...`` or ``ERR <reason>``; STATUS answers ``OK {json}`` with the
 requested and active mode, the supervisor's pending transition and the robot's state. Lines are
 ASCII, at most 256 bytes. A channel bound off loopback requires ``AUTH <token>`` first.
+
+Over TCP, STOP gets through clients that hold the channel without using it: clients not yet
+authenticated have slots of their own, apart from the operator's; a client that sends no line for
+``operator.idle_timeout`` (or has not authenticated by then) is closed; and a client that
+connects when its slots are taken may still send one command: a STOP is executed and
+answered, anything else gets ``ERR too many connections``, and the connection is closed.
 """
 
 from __future__ import annotations
@@ -98,15 +104,29 @@ def handle_line(target: Controllable, session: Session, raw: bytes) -> str:
     return f"ERR unknown command {verb}"
 
 
-class _Client:
-    """One TCP client: its socket, unread bytes, session and line allowance."""
+TOO_MANY = "ERR too many connections"
 
-    def __init__(self, sock: socket.socket, token: str | None) -> None:
+
+class _Client:
+    """One TCP client: its socket, unread bytes, session, line allowance and deadline."""
+
+    def __init__(
+        self, sock: socket.socket, token: str | None, deadline: float, at_limit: bool
+    ) -> None:
         self.sock = sock
         self.buffer = b""
         self.session = Session(token)
         self.allowance = 2 * RATE_LIMIT
         self.last = time.monotonic()
+        self.deadline = deadline
+        """Monotonic time [s] by which a line (an authenticated one, with a token) must come."""
+        self.at_limit = at_limit
+        """Accepted with its slots taken: one command (after AUTH), then closed."""
+
+    @property
+    def seated(self) -> bool:
+        """Whether it holds one of the operator's slots."""
+        return self.session.authenticated and not self.at_limit
 
     def take(self) -> bool:
         """Spend one line of the allowance (refilled at RATE_LIMIT per second)."""
@@ -119,8 +139,13 @@ class _Client:
 class OperatorServer:
     """The TCP transport: one thread multiplexes every client with a selector.
 
-    No thread per client, so a flood of connections costs the control loop little: a refused
-    client is answered and closed in the same pass.
+    No thread per client, so a flood of connections costs the control loop little. Three kinds
+    of client, each at most ``max_connections``: the operator's (authenticated, or any on a
+    channel without a token), those not yet authenticated, and those that connected when their
+    kind was full, which may send one command (after AUTH) and are then closed; beyond those,
+    the oldest of them that has sent no line is closed to make room (a new client is refused
+    only when each has a line to answer). Clients are kept in the order of their deadlines,
+    so that finding the idle ones looks at those alone.
     """
 
     def __init__(
@@ -129,8 +154,9 @@ class OperatorServer:
         self.target = target
         self.token = settings.token
         self.max_connections = settings.max_connections
+        self.idle_timeout = settings.idle_timeout
         self.refused = 0
-        """Clients turned away: too many connections, over-long lines, floods."""
+        """Clients turned away: too many connections, idle, over-long lines, floods."""
         family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
         self.listener = socket.socket(family, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -164,6 +190,7 @@ class OperatorServer:
 
     def _serve(self) -> None:
         while not self._stop.is_set():
+            self._close_idle()
             for key, _ in self.selector.select(timeout=0.1):
                 if key.fileobj is self.listener:
                     self._accept()
@@ -178,6 +205,7 @@ class OperatorServer:
         A loop with no time to spare (late, or with less than SERVE_GUARD left) still looks
         once, without waiting, and answers at most one line: on a host too slow for the loop
         the operator is served a line a period, never shut out."""
+        self._close_idle()
         left = budget
         looked = False
         while True:
@@ -223,16 +251,100 @@ class OperatorServer:
             sock, _ = self.listener.accept()
         except OSError:
             return
-        if len(self.clients) >= self.max_connections:
+        seated = self.token is None  # without a token, every client is the operator's
+        if self._count(seated) >= self.max_connections:
             self._drop_closed()
-        if len(self.clients) >= self.max_connections:
+        at_limit = self._count(seated) >= self.max_connections
+        if at_limit and not self._room_at_limit():
             self.refused += 1
-            self._say(sock, "ERR too many connections")
+            self._say(sock, TOO_MANY)
             sock.close()
             return
         sock.setblocking(False)
-        self.clients[sock] = _Client(sock, self.token)
+        deadline = time.monotonic() + self.idle_timeout
+        self.clients[sock] = _Client(sock, self.token, deadline, at_limit)
         self.selector.register(sock, selectors.EVENT_READ)
+
+    def _room_at_limit(self) -> bool:
+        """Whether a client may join those accepted at the limit: when they are
+        max_connections, the oldest that has sent no line is closed to make room (a new
+        client has its chance); if each has a line to answer, there is none."""
+        waiting = [c for c in self.clients.values() if c.at_limit]
+        if len(waiting) < self.max_connections:
+            return True
+        for client in waiting:
+            if b"\n" not in client.buffer:
+                self._drop(client, TOO_MANY)
+                return True
+        return False
+
+    def _count(self, seated: bool) -> int:
+        """Clients holding the operator's slots (``seated``), or not yet authenticated."""
+        return sum(
+            1 for c in self.clients.values() if not c.at_limit and c.session.authenticated == seated
+        )
+
+    def _close_idle(self) -> None:
+        """Close the clients whose deadlines have passed (those with lines still to answer
+        are not idle)."""
+        now = time.monotonic()
+        idle = []
+        for client in self.clients.values():
+            if client.deadline > now:
+                break
+            if b"\n" not in client.buffer:
+                idle.append(client)
+        for client in idle:
+            self._drop(client, self._idle_reply(client))
+
+    def _idle_reply(self, client: _Client) -> str:
+        if client.at_limit:
+            return TOO_MANY
+        if not client.session.authenticated:
+            return f"ERR not authenticated within {self.idle_timeout:g} s"
+        return f"ERR idle for {self.idle_timeout:g} s"
+
+    def _answer(self, client: _Client, raw: bytes) -> tuple[str, bool]:
+        """The reply to one of the client's lines, and whether the client is then closed."""
+        if client.at_limit:
+            return self._answer_at_limit(client, raw)
+        authenticated = client.session.authenticated
+        reply = handle_line(self.target, client.session, raw)
+        if client.session.authenticated and not authenticated:
+            self._seat(client)
+        elif client.seated:
+            self._renew(client)
+        return reply, False
+
+    def _answer_at_limit(self, client: _Client, raw: bytes) -> tuple[str, bool]:
+        """A line of a client that connected with its slots taken: AUTH as ever (a free slot
+        of the operator's then seats it), then one command: STOP, or the refusal."""
+        words = raw.decode("ascii", "replace").split()
+        verb = words[0].upper() if words else ""
+        if verb == "AUTH":
+            authenticated = client.session.authenticated
+            reply = handle_line(self.target, client.session, raw)
+            if client.session.authenticated and not authenticated:
+                self._seat(client)
+            return reply, reply.startswith("ERR")
+        if verb == "STOP" and client.session.authenticated:
+            return handle_line(self.target, client.session, raw), True
+        self.refused += 1
+        return TOO_MANY, True
+
+    def _seat(self, client: _Client) -> None:
+        """A client that has just authenticated: a slot of the operator's if one is free,
+        else one command."""
+        client.at_limit = True  # not counted while the slots are
+        client.at_limit = self._count(seated=True) >= self.max_connections
+        if client.seated:
+            self._renew(client)
+
+    def _renew(self, client: _Client) -> None:
+        """A line of the operator's: the client's deadline is idle_timeout from now (and it
+        moves to the end of the deadline order)."""
+        client.deadline = time.monotonic() + self.idle_timeout
+        self.clients[client.sock] = self.clients.pop(client.sock)
 
     def _read(self, client: _Client, budget: int | None = None) -> int:
         """Take what the client sent and answer its lines (at most ``budget``); returns how
@@ -262,9 +374,8 @@ class OperatorServer:
                 self._drop(client, "ERR rate limit exceeded")
                 return answered
             answered += 1
-            if not self._say(
-                client.sock, handle_line(self.target, client.session, raw.rstrip(b"\r"))
-            ):
+            reply, last = self._answer(client, raw.rstrip(b"\r"))
+            if not self._say(client.sock, reply) or last:
                 self._drop(client)
                 return answered
         if len(client.buffer) > MAX_LINE:

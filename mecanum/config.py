@@ -546,7 +546,20 @@ class Operator(Section):
         None, "pyserial URL of a radio link (e.g. /dev/ttyUSB0, loop://)."
     )
     enabled: bool = _field(True, "Serve the TCP channel during run and controller.")
-    max_connections: StrictInt = _field(8, "Simultaneous TCP clients.", ge=1, le=1000)
+    max_connections: StrictInt = _field(
+        8,
+        "Simultaneous TCP clients of the operator's (authenticated, or any without a token); "
+        "as many again not yet authenticated.",
+        ge=1,
+        le=1000,
+    )
+    idle_timeout: Real = _field(
+        10.0,
+        "A TCP client that sends no line for this long, or has not authenticated this long "
+        "after it connected, is closed [s].",
+        gt=0,
+        le=3600,
+    )
 
     @model_validator(mode="after")
     def _token_off_loopback(self) -> Operator:

@@ -83,6 +83,11 @@ BAD = [
         "operator: host 0.0.0.0 is not loopback: a token is required",
     ),
     (
+        "operator idle timeout of zero",
+        {**scenario_data(), "operator": {"idle_timeout": 0.0}},
+        "operator.idle_timeout = 0.0: Input should be greater than 0",
+    ),
+    (
         "drop rate above 1",
         {**scenario_data(), "faults": {"drop_rate": 1.5}},
         "faults.drop_rate = 1.5: Input should be less than or equal to 1",

@@ -15,6 +15,7 @@ import pytest
 import yaml
 from can.interfaces.virtual import channels as virtual_channels
 
+from controller.node import NodeState
 from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
 from deploy.pacing import (
     SHORT_SLICE,
@@ -104,7 +105,10 @@ def test_tcp_server_drops_over_long_lines_and_limits_connections():
                 sock.sendall(b"AUTH s3cret-token\n")
                 assert lines(sock) == ["OK authenticated"]
             with socket.create_connection((host, port), timeout=5) as third:
-                assert lines(third) == ["ERR too many connections"]
+                # At the limit one command after AUTH, and not a STOP: refused and closed.
+                third.sendall(b"AUTH s3cret-token\nSTATUS\n")
+                assert lines(third, 2) == ["OK authenticated", "ERR too many connections"]
+                assert third.recv(10) == b""
         finally:
             for sock in keep:
                 sock.close()
@@ -133,13 +137,15 @@ def test_a_client_that_closed_is_not_counted_against_one_that_connects_at_once()
             second.sendall(b"STATUS\n")
             server.serve_until(time.monotonic() + 0.5)
             assert lines(second)[0].startswith("OK ")
-        # A client still connected is counted: the next one is refused.
+        # A client still connected is counted: the next one's line, not a STOP, is refused.
         address = server.server_address[:2]
         with (
             socket.create_connection(address, timeout=5),
             socket.create_connection(address, timeout=5) as fourth,
         ):
             server.serve_until(time.monotonic() + 0.2)  # accepts in the order they came
+            fourth.sendall(b"STATUS\n")
+            server.serve_until(time.monotonic() + 0.5)
             assert lines(fourth) == ["ERR too many connections"]
             assert len(server.clients) == 1 and server.refused == 1
     finally:
@@ -167,13 +173,14 @@ def test_serial_transport_over_a_pty():
         os.close(sub_fd)
 
 
-def start_run(tmp_path, duration, extra=(), **sections):
-    """A --realtime run in a subprocess, with safety bounds a loaded machine cannot trip."""
+def start_run(tmp_path, duration, extra=(), operator=None, **sections):
+    """A --realtime run in a subprocess, with safety bounds a loaded machine cannot trip;
+    ``operator``: keys of its operator section besides the free port it serves on."""
     data = scenario_data(
         duration=duration,
         settle_time=1.0,
         sigma={"initial": 0, "switches": [[3.0, 1]]},
-        operator={"port": 0},
+        operator={"port": 0, **(operator or {})},
         **{**LOADED_MACHINE, **sections},
     )
     path = tmp_path / "rt.yaml"
@@ -395,3 +402,178 @@ def test_an_operator_client_killed_mid_line_leaves_the_run_and_its_channel_worki
     # The schedule's switch to dexterous at 3 s held: the dead client's half line did nothing.
     assert np.all(requested[t > 3.05] == 1) and np.any(t > 5.0)
     assert_stopped_on_the_wire(out / "can.log")
+
+
+def silent_connections(address, count):
+    """``count`` TCP connections that never send a byte."""
+    return [socket.create_connection(address, timeout=30) for _ in range(count)]
+
+
+def still_open(sock):
+    """Whether the server has neither closed ``sock`` nor written to it."""
+    sock.setblocking(False)
+    try:
+        sock.recv(1, socket.MSG_PEEK)
+    except BlockingIOError:
+        return True
+    finally:
+        sock.setblocking(True)
+    return False
+
+
+def paused_status(url):
+    """STATUS once the controller reports the operator's STOP (it takes effect at a period)."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        status = json.loads(send_command(url, "STATUS", timeout=30).removeprefix("OK "))
+        if status["state"] == "paused":
+            return status
+        time.sleep(0.05)
+    raise AssertionError("the controller never reported paused")
+
+
+def test_stop_gets_through_eight_silent_connections_under_realtime(tmp_path):
+    # The channel's limit (operator.max_connections, 8) filled by clients that never send a
+    # byte: `mecanum-hil operator stop` got `ERR too many connections` (exit 1) for as long as
+    # they stayed, the robot driving on.
+    process, out, url = start_run(tmp_path, duration=6.0, operator={"idle_timeout": 600.0})
+    host, port = url.removeprefix("tcp://").rsplit(":", 1)
+    try:
+        silent = silent_connections((host, int(port)), 8)
+        try:
+            assert send_command(url, "STATUS", timeout=30) == "ERR too many connections"
+            stop = subprocess.run(
+                [sys.executable, "-m", "deploy", "operator", "--connect", url, "stop"],
+                capture_output=True, text=True, timeout=120, cwd=ROOT,
+            )  # fmt: skip
+            assert (stop.returncode, stop.stdout) == (0, "OK stopping\n"), stop.stderr
+            assert all(still_open(sock) for sock in silent)  # the limit stayed filled
+        finally:
+            for sock in silent:
+                sock.close()
+        status = paused_status(url)
+        assert paused_status(url)["t"] == status["t"]  # the reference time frozen
+        assert send_command(url, "RESUME") == "OK resuming"
+        assert process.wait(timeout=120) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=30)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] is None and summary["ended_by"] == "completed"
+    columns, rows = read_trace(out / "trace.csv")
+    assert rows[-1, columns.index("t")] == pytest.approx(6.0)
+    assert_stopped_on_the_wire(out / "can.log")
+
+
+def authenticated_silent(address, token, count):
+    """``count`` connections that authenticate, then never send another byte."""
+    connections = silent_connections(address, count)
+    for sock in connections:
+        sock.sendall(f"AUTH {token}\n".encode())
+        assert lines(sock) == ["OK authenticated"]
+    return connections
+
+
+@pytest.mark.parametrize("token", [None, "s3cret-token"], ids=["no token", "token"])
+def test_stop_gets_through_a_limit_filled_by_silent_connections(token):
+    data = scenario_data(
+        duration=20.0,
+        settle_time=1.0,
+        sigma={"initial": 0, "switches": []},
+        operator={"port": 0, "token": token, "idle_timeout": 600.0},
+    )
+    run = InProcessRun(config.validate(data), None, noise=False, operator_port=0)
+    silent = []
+    try:
+        for _ in range(2000):
+            if run.controller.state is NodeState.RUNNING:
+                break
+            run.step()
+        url = run.operator_url
+        address = run.channels[0].server_address[:2]
+        if token is None:
+            # The operator's slots, all of them, and as many again at the limit.
+            silent += silent_connections(address, 16)
+        else:
+            # Never authenticated: as many as their own slots and as many again at the limit,
+            # none of them the operator's.
+            silent += silent_connections(address, 16)
+            assert send_command(url, "MODE DEXTEROUS", token=token) == "OK mode DEXTEROUS requested"
+            assert json.loads(send_command(url, "STATUS", token=token)[3:])["requested"] == (
+                "dexterous"
+            )
+            assert send_command(url, "STOP") == "ERR too many connections"  # not authenticated
+            silent += authenticated_silent(address, token, 8)  # now the operator's slots too
+        requested = run.controller.supervisor.status()["requested"]
+        assert send_command(url, "STATUS", token=token) == "ERR too many connections"
+        assert send_command(url, "MODE ENERGY_SAVING", token=token) == "ERR too many connections"
+        assert run.controller.state is NodeState.RUNNING
+        assert send_command(url, "STOP", token=token) == "OK stopping"
+        for _ in range(3):
+            run.step()
+        assert run.controller.status()["state"] == "paused"
+        assert run.controller.supervisor.status()["requested"] == requested  # refused: unchanged
+        assert still_open(silent[0]) and still_open(silent[-1])
+        # A new client at the limit closed the oldest there that had sent nothing.
+        assert lines(silent[8]) == ["ERR too many connections"]
+    finally:
+        for sock in silent:
+            sock.close()
+        run.close()
+
+
+def serving(server, threaded):
+    """Serve ``server`` from its own thread, or (``threaded`` false) as a real-time loop does,
+    from its idle wait; returns the function that ends it."""
+    if threaded:
+        server.start()
+        return server.close
+    done = threading.Event()
+
+    def loop():
+        while not done.is_set():
+            server.serve_until(time.monotonic() + 0.01)
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+
+    def end():
+        done.set()
+        thread.join(timeout=30)
+        server.close()
+
+    return end
+
+
+@pytest.mark.parametrize("threaded", [True, False], ids=["threaded", "idle wait"])
+def test_an_idle_client_is_closed_after_the_idle_timeout_and_its_slot_served(threaded):
+    settings = config.Operator(port=0, max_connections=1, idle_timeout=0.2)
+    server = OperatorServer(Target(), settings)
+    end = serving(server, threaded)
+    try:
+        with socket.create_connection(server.server_address[:2], timeout=60) as idle:
+            assert lines(idle) == ["ERR idle for 0.2 s"]
+            assert idle.recv(10) == b""
+        assert send_command(server.url, "STATUS", timeout=60).startswith("OK ")
+        assert server.refused == 1
+    finally:
+        end()
+
+
+def test_a_client_that_sends_lines_but_never_authenticates_is_closed_all_the_same():
+    settings = config.Operator(port=0, token="s3cret-token", idle_timeout=0.2)
+    server = OperatorServer(Target(), settings).start()
+    try:
+        with socket.create_connection(server.server_address[:2], timeout=60) as client:
+            stream = client.makefile("rb")
+            for _ in range(10_000):  # a line every 50 ms: well within the rate limit
+                client.sendall(b"STATUS\n")
+                reply = stream.readline().decode().strip()
+                if reply != "ERR AUTH <token> required first":
+                    break
+                time.sleep(0.05)
+            assert reply == "ERR not authenticated within 0.2 s"
+            assert stream.readline() == b""
+    finally:
+        server.close()
