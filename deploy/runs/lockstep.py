@@ -8,9 +8,9 @@ each node is paced by ``time.monotonic()``; the node code is the same in both.
 from __future__ import annotations
 
 import logging
-from collections import deque
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 

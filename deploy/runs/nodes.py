@@ -22,11 +22,13 @@ from controller.drive_bank import interface_name
 from controller.node import ControllerNode, NodeState
 from deploy.bus.buses import LoopbackServer
 from deploy.bus.faults import NodeFaults
+from deploy.lifetime import uninterrupted
+from deploy.operator import close_channels, serve_channels_until, start_channels
 from deploy.pacing import (
     COLLECT_EVERY,
-    default_slice,
     LoopTiming,
     Terminated,
+    default_slice,
     lock_memory,
     paced_loop,
     paced_steps,
@@ -37,8 +39,6 @@ from deploy.pacing import (
     use_realtime_priority,
 )
 from deploy.record.columns import NODE_COLUMNS
-from deploy.lifetime import uninterrupted
-from deploy.operator import close_channels, serve_channels_until, start_channels
 from deploy.record.outputs import RunDirectory, WholeLineFile, output_failed, read_trace
 from deploy.session import RunSession, controller_figures, firmware_figures
 from firmware_sim.node import PLANT_COLUMNS, FirmwareNode
@@ -235,7 +235,9 @@ def run_controller(
                     # What ended the run must not be hidden by its summary failing.
                     output_failed(f"summary.json not written: {exc}")
     if interrupted:
-        raise Terminated(interrupted) if interrupted == "SIGTERM" else KeyboardInterrupt(interrupted)
+        if interrupted == "SIGTERM":
+            raise Terminated(interrupted)
+        raise KeyboardInterrupt(interrupted)
     return summary
 
 

@@ -23,10 +23,10 @@ import can
 import numpy as np
 
 from deploy.bus.buses import LoopbackServer, open_bus
-from deploy.lifetime import HeldSignals, start_child, uninterrupted
-from deploy.pacing import Terminated
 from deploy.bus.buslog import CAN_LOG, BusLog
 from deploy.bus.faults import SETTLE_AFTER_STOP
+from deploy.lifetime import HeldSignals, start_child, uninterrupted
+from deploy.pacing import Terminated
 from deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS, hil_rows
 from deploy.record.outputs import RunDirectory, output_failed, read_trace
 from deploy.record.recorder import whole_lines
@@ -91,7 +91,9 @@ def run_processes(
             died = process_death(firmware, "simulated drives")
             if died is None and controller.poll() is not None and controller.returncode < 0:
                 died = process_death(controller, "controller")
-            _end_drives(scenario, firmware, watchdogs=died is not None and died["process"] == "controller")
+            _end_drives(
+                scenario, firmware, watchdogs=died is not None and died["process"] == "controller"
+            )
             notifier.stop()
             logger_bus.shutdown()
             bus_log.close()
@@ -362,8 +364,10 @@ def _announced(process: subprocess.Popen[str], prefix: str, timeout: float = 30.
         code: int | str | None = process.wait(timeout=1.0)
     except subprocess.TimeoutExpired:
         code = "still running"
-    cause = f"killed by {signal.Signals(-code).name}" if isinstance(code, int) and code < 0 else (
-        f"exit code {code}"
+    cause = (
+        f"killed by {signal.Signals(-code).name}"
+        if isinstance(code, int) and code < 0
+        else f"exit code {code}"
     )
     raise MecanumHilError(f"the simulated drives did not serve their bus ({cause})")
 
@@ -406,11 +410,7 @@ def _merge(
     firmware_file = out.file(FIRMWARE_SUMMARY)
     firmware = json.loads(firmware_file.read_text()) if firmware_file.is_file() else {}
     t_node = rows[:, columns.index("t_node")] if rows.size else np.empty(0)
-    merged = (
-        hil_rows(rows, plant)
-        if rows.size
-        else np.empty((0, len(HIL_COLUMNS)))
-    )
+    merged = hil_rows(rows, plant) if rows.size else np.empty((0, len(HIL_COLUMNS)))
     writer = out.trace_writer(HIL_COLUMNS)
     writer.write_all(merged)
     writer.close()

@@ -3,7 +3,8 @@ simulated adapter in a process of their own, in real time.
 
 The firmware process (``firmware-sim --slcan-server 127.0.0.1:0``) prints the adapter's address;
 the controller runs here, as ``mecanum-hil controller --interface slcan`` would, as in every
-real-time run (:func:`deploy.runs.separate.run_realtime`). The adapter's own counts join the summary.
+real-time run (:func:`deploy.runs.separate.run_realtime`). The adapter's own counts join the
+summary.
 """
 
 from __future__ import annotations
