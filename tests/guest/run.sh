@@ -125,8 +125,13 @@ if (($#)); then printf '%q ' "$@" >"$out/pytest-args"; fi
 note "booting $version (kvm: $kvm); the suite's files go to runs/guest/"
 started=$(date +%s)
 status=0
+# QEMU writes the guest's output by opening /proc/self/fd/1 and /proc/self/fd/2 again, truncated
+# (-chardev file,path=...): a file there (.ci/run > ci.log) lost what came before the boot, make
+# test's output. Through a pipe nothing is truncated: cat appends where the caller's file stands.
+# The guest's stderr joins its stdout (inside.sh sends the suite's to its stdout already).
 timeout --kill-after=30 "$boot_limit" "${boot[@]}" "${disks[@]}" \
-    --exec "bash $root/tests/guest/inside.sh $root $out ${prefix:-none}" </dev/null || status=$?
+    --exec "bash $root/tests/guest/inside.sh $root $out ${prefix:-none}" </dev/null 2>&1 | cat \
+    || status=$?
 note "guest ended with status $status after $(($(date +%s) - started)) s"
 if [[ $status -eq 124 || $status -eq 137 ]]; then
     note "the guest did not end within GUEST_TIME_LIMIT=$boot_limit s"
