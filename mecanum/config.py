@@ -756,6 +756,25 @@ def load(path: str | Path) -> Scenario:
     return validate(read_yaml(path), path.name)
 
 
+def shortened(scenario: Scenario, seconds: float, *, longer: bool = False) -> Scenario:
+    """``scenario`` ending after ``seconds`` [s]: its settle_time at most half of them, the
+    sigma switches after them dropped. Every run of the stack cut to a length is made here
+    (``--duration``, the bench's, the kill matrix's).
+
+    ``longer``: ``seconds`` may also exceed the scenario's duration (its references go on: the
+    bench's runs of a fixed length); otherwise that is a ConfigError, as ``seconds <= 0`` is.
+    """
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigError(f"{seconds:g} s: a run lasts more than 0 s")
+    if seconds > scenario.duration and not longer:
+        raise ConfigError(f"{seconds:g} s is longer than the scenario ({scenario.duration:g} s)")
+    data = scenario.model_dump(mode="python")
+    data["duration"] = seconds
+    data["settle_time"] = min(scenario.settle_time, seconds / 2)
+    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= seconds]
+    return validate(data, f"shortened to {seconds:g} s")
+
+
 def read_yaml(path: Path) -> Any:
     """The parsed YAML of a file (duplicate keys refused), or a one-line ConfigError."""
     try:

@@ -198,6 +198,33 @@ def test_debug_flag_shows_the_traceback(tmp_path):
         main(["--debug", "check", str(path)])
 
 
+def test_shortened_cuts_the_run_as_every_short_run_of_the_stack_does():
+    data = scenario_data(settle_time=10.0, sigma={"initial": 0, "switches": [[5.0, 1], [20.0, 0]]})
+    scenario = config.validate(data)
+    short = config.shortened(scenario, 12.0)
+    assert (short.duration, short.settle_time) == (12.0, 6.0)  # settle_time at most half
+    assert short.sigma.switches == [(5.0, 1)]  # the switch at 20 s is after the end
+    assert short.model_dump(exclude={"duration", "settle_time", "sigma"}) == scenario.model_dump(
+        exclude={"duration", "settle_time", "sigma"}
+    )
+    assert config.shortened(scenario, 40.0).settle_time == 10.0  # the whole run: unchanged
+    assert config.shortened(scenario, 60.0, longer=True).duration == 60.0  # the bench's runs
+
+
+@pytest.mark.parametrize(
+    ("seconds", "expected"),
+    [
+        (0.0, "0 s: a run lasts more than 0 s"),
+        (-5.0, "-5 s: a run lasts more than 0 s"),
+        (float("nan"), "nan s: a run lasts more than 0 s"),
+        (41.0, r"41 s is longer than the scenario \(40 s\)"),
+    ],
+)
+def test_shortened_refuses_what_is_no_shorter_run(seconds, expected):
+    with pytest.raises(ConfigError, match=expected):
+        config.shortened(config.validate(scenario_data()), seconds)
+
+
 def test_readme_reference_matches_the_schema():
     from mecanum.reference import markdown_reference
 

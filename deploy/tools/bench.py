@@ -137,11 +137,8 @@ def _at_rate(
 ) -> config.Scenario:
     """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz);
     ``priority``: the SCHED_FIFO priority of its real-time runs."""
-    data = scenario.model_dump(mode="python")
+    data = config.shortened(scenario, duration, longer=True).model_dump(mode="python")
     data["controller"]["realtime_priority"] = priority
-    data["duration"] = duration
-    data["settle_time"] = min(scenario.settle_time, duration / 2)
-    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= duration]
     data["controller"]["rate_hz"] = rate
     data["drive"]["encoder_period"] = max(1.0 / rate, 0.001)
     data["drive"]["physics_step"] = min(scenario.drive.physics_step, 1.0 / rate)
@@ -515,11 +512,7 @@ def bench_sweep(scenario: config.Scenario, quick: bool) -> dict[str, Any]:
     --quick: 4 runs of 5 s on 2 workers only (the overhead, no scaling figure).
     """
     if quick:
-        short = scenario.model_dump(mode="python")
-        short["duration"] = 5.0
-        short["settle_time"] = min(scenario.settle_time, 2.5)
-        short["sigma"]["switches"] = [s for s in short["sigma"]["switches"] if s[0] <= 5.0]
-        two = _campaign(config.Scenario.model_validate(short), 4, 2)
+        two = _campaign(config.shortened(scenario, 5.0, longer=True), 4, 2)
         return {"one_worker": None, "two_workers": two, "speedup": None}
     one = _campaign(scenario, 16, 1)
     two = _campaign(scenario, 16, 2)

@@ -220,10 +220,7 @@ def kill_matrix(
     """Every process of every runner killed at one instant of its start-up (STARTUP) and
     ``moments`` while it runs (RUNNING)."""
     rng = np.random.default_rng(seed)
-    data = scenario.model_dump(mode="json")
-    data["duration"] = DURATION
-    data["settle_time"] = min(data["settle_time"], DURATION / 2)
-    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= DURATION]
+    data = config.shortened(scenario, DURATION, longer=True).model_dump(mode="json")
     data["operator"]["port"] = 0
     outcomes = []
     with tempfile.TemporaryDirectory(prefix="kill-matrix-") as temporary:
