@@ -6,7 +6,9 @@ the bad value, e.g. ``circle.yaml: trajectory.position.radius = -8.0: must be > 
 
 from __future__ import annotations
 
+import difflib
 import math
+import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
@@ -732,15 +734,59 @@ def validate_model(
     model: type[ModelT], data: Any, source: str, describe: Callable[[Any], str]
 ) -> ModelT:
     """Validate a parsed mapping into ``model``, or raise a one-line ConfigError whose text
-    ``describe`` makes from the first of pydantic's errors (the others are counted)."""
+    ``describe`` makes from the first of pydantic's errors (the others are counted).
+
+    A required key missing beside an unknown key is most often one misspelled key: both are
+    named, the unknown first; an unknown key is given the closest key it may have meant."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: expected a mapping of keys at the top level")
     try:
         return model.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ConfigError(f"{source}: {describe(errors[0])}{more}") from None
+        named = _named_errors(errors)
+        text = "; ".join(describe(e) + _did_you_mean(model, e, errors) for e in named)
+        more = len(errors) - len(named)
+        raise ConfigError(f"{source}: {text}" + (f" (and {more} more)" if more else "")) from None
+
+
+def _named_errors(errors: list[Any]) -> list[Any]:
+    """The errors a message names: the first; when it is a missing key and a key is unknown
+    (beside it if one is), that unknown key before it."""
+    first = errors[0]
+    unknown = [e for e in errors if e["type"] == "extra_forbidden"]
+    if first["type"] != "missing" or not unknown:
+        return [first]
+    beside = [e for e in unknown if e["loc"][:-1] == first["loc"][:-1]]
+    return [(beside or unknown)[0], first]
+
+
+def _did_you_mean(model: type[BaseModel], error: Any, errors: list[Any]) -> str:
+    """`` (did you mean KEY?)`` for an unknown key close to a key of its section (difflib)."""
+    if error["type"] != "extra_forbidden":
+        return ""
+    parent, key = tuple(error["loc"][:-1]), str(error["loc"][-1])
+    missing = [
+        str(e["loc"][-1]) for e in errors if e["type"] == "missing" and e["loc"][:-1] == parent
+    ]
+    close = difflib.get_close_matches(key, [*missing, *_keys_at(model, parent)], n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _keys_at(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
+    """The keys of the section at ``loc`` in ``model``; none where the schema there is not
+    one section (a union of sections, a list, a mapping of free keys)."""
+    section: Any = model
+    for element in loc:
+        field = section.model_fields.get(element) if isinstance(element, str) else None
+        if field is None:
+            return []
+        kinds = [field.annotation, *typing.get_args(field.annotation)]
+        sections = {k for k in kinds if isinstance(k, type) and issubclass(k, BaseModel)}
+        if len(sections) != 1:
+            return []
+        section = sections.pop()
+    return list(section.model_fields)
 
 
 def validate(data: Any, source: str = "config") -> Scenario:

@@ -32,6 +32,28 @@ def mutate(path_keys, value):
 BAD = [
     ("unknown key", {**scenario_data(), "durration": 3.0}, "durration: unknown key"),
     (
+        "misspelled required key",
+        {**{k: v for k, v in scenario_data().items() if k != "duration"}, "duraton": 40.0},
+        "duraton: unknown key (did you mean duration?); duration: required key is missing",
+    ),
+    (
+        "misspelled required key of a section",
+        {
+            **scenario_data(),
+            "robot": {
+                **{k: v for k, v in scenario_data()["robot"].items() if k != "wheel_radius"},
+                "wheel_radus": 0.05,
+            },
+        },
+        "robot.wheel_radus: unknown key (did you mean wheel_radius?); "
+        "robot.wheel_radius: required key is missing",
+    ),
+    (
+        "misspelled optional key",
+        {**{k: v for k, v in scenario_data().items() if k != "settle_time"}, "settle_tme": 1.0},
+        "settle_tme: unknown key (did you mean settle_time?)",
+    ),
+    (
         "negative radius",
         mutate(["trajectory", "position", "radius"], -8.0),
         "trajectory.position.radius = -8.0",
