@@ -10,6 +10,7 @@ import json
 import math
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -205,14 +206,13 @@ def _controller(args: argparse.Namespace) -> int:
 
 
 def _firmware(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import RunDirectory
+    from deploy.record.outputs import RunDirectory, make_directory
     from deploy.runs.nodes import run_firmware
 
     scenario = config.load(args.config)
     out = None
     if args.out:
-        out = RunDirectory(args.out)
-        out.path.mkdir(parents=True, exist_ok=True)
+        out = RunDirectory(make_directory(Path(args.out)))
     if args.slcan_server:
         from deploy.slcan.bridge import serve_firmware
         from deploy.slcan.server import parse_address
@@ -270,13 +270,13 @@ def _operator(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from deploy.record.outputs import make_directory
     from deploy.tools.compare import compare_figure, load_run, table
 
     directories = [Path(args.dir_a), Path(args.dir_b)]
     runs = [(d.resolve().name, *load_run(d)) for d in directories]
     print(table([(name, summary) for name, summary, _, _ in runs]))
-    out = Path(args.out) if args.out else directories[0]
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_directory(Path(args.out)) if args.out else directories[0]
     path = compare_figure(
         [(name, columns, rows) for name, _, columns, rows in runs],
         out / f"compare-{runs[0][0]}-{runs[1][0]}.png",
@@ -339,9 +339,9 @@ def _identify(args: argparse.Namespace) -> int:
     if args.out:
         from deploy.bus.buses import TappedBus
         from deploy.bus.buslog import CAN_LOG, BusLog
+        from deploy.record.outputs import make_directory
 
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = make_directory(Path(args.out))
         bus_log = BusLog(out / CAN_LOG)
         log = bus_log
 
@@ -376,7 +376,12 @@ def _identify(args: argparse.Namespace) -> int:
 def _write_json(path: str | None, data: object) -> None:
     """The --json file of a command, when one was asked for."""
     if path:
-        Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        from deploy.record.outputs import OutputError
+
+        try:
+            Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise OutputError(f"{path}: not written: {exc.strerror}") from None
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -415,14 +420,14 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from deploy.record.outputs import make_directory
     from deploy.tools import campaign
     from deploy.tools.progress import progress_bar
     from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
     plan = sweep.load(args.sweep)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_directory(Path(args.out))
     for name in (campaign.RESULTS, campaign.CAMPAIGN, campaign.FIGURE):
         (out / name).unlink(missing_ok=True)  # a previous campaign's outputs would mislead
     runs = out / campaign.RUNS if args.keep_runs else None
@@ -825,24 +830,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _resolve_builtins(args)
         return int(args.handler(args))
-    except ReportedError:
-        if args.debug:
-            raise
-        return EXIT_ERROR
     except MecanumHilError as exc:
-        if args.debug:
-            raise
-        print(f"mecanum-hil: error: {exc}", file=sys.stderr)
+        _traceback(args)
+        if not isinstance(exc, ReportedError):  # else said by a process of the run already
+            print(f"mecanum-hil: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt as exc:
-        if args.debug:
-            raise
+        _traceback(args)
         if child:  # a part of a run, ended by the run: the run reports, in one line
             return 0 if isinstance(exc, Terminated) else EXIT_INTERRUPTED
         name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
         where = f": outputs in {args.out}/" if getattr(args, "out", None) else ""
         print(f"mecanum-hil: interrupted by {name}{where}", file=sys.stderr)
         return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+
+
+def _traceback(args: argparse.Namespace) -> None:
+    """--debug: the traceback of what ended the command, before its usual line and exit status."""
+    if args.debug:
+        traceback.print_exc()
 
 
 def _debug_logging() -> None:

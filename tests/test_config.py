@@ -214,10 +214,13 @@ def test_console_script_reports_without_traceback(tmp_path):
     assert "robot.wheel_radius = -1.0" in result.stderr
 
 
-def test_debug_flag_shows_the_traceback(tmp_path):
+def test_debug_flag_shows_the_traceback_and_exits_2_as_without_it(tmp_path, capsys):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
-    with pytest.raises(ConfigError):
-        main(["--debug", "check", str(path)])
+    assert main(["--debug", "check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback (most recent call last):")
+    assert "mecanum.errors.ConfigError: bad.yaml: robot.wheel_radius = -1.0" in err
+    assert err.splitlines()[-1].startswith("mecanum-hil: error: bad.yaml: robot.wheel_radius")
 
 
 def test_shortened_cuts_the_run_as_every_short_run_of_the_stack_does():

@@ -180,6 +180,18 @@ class TraceWriter:
         self._file.close()
 
 
+def make_directory(path: Path) -> Path:
+    """Create the output directory ``path`` and its parents (there already: kept), or raise a
+    one-line OutputError naming it and the system's reason."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"{path}: exists and is not a directory") from None
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot create the directory: {exc.strerror}") from None
+    return path
+
+
 class RunDirectory:
     """The output directory of one run."""
 
@@ -192,8 +204,11 @@ class RunDirectory:
         The space summary.json takes is set aside now (:data:`RESERVE`): a disk that the run's
         other files fill still takes the summary of what happened."""
         _Failures.said = None  # a new run: its first failure is said again
-        self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / SUMMARY).unlink(missing_ok=True)
+        make_directory(self.path)
+        try:
+            (self.path / SUMMARY).unlink(missing_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{self.file(SUMMARY)}: cannot remove: {exc.strerror}") from None
         try:
             self.file(RESERVE).write_bytes(b"\0" * RESERVE_BYTES)
         except OSError:
