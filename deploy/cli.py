@@ -28,6 +28,35 @@ EXIT_TERMINATED = 143
 CONFIG_HELP = "scenario YAML file, or a built-in scenario's name (mecanum-hil list)"
 
 
+def _check_operator_port(scenario: config.Scenario, port: int | None) -> None:
+    """A busy operator port refuses the run before it makes its output directory."""
+    from deploy.operator import check_port
+
+    check_port(scenario.operator, port)
+
+
+def _seconds(text: str) -> float:
+    """A duration option: a finite number of seconds > 0."""
+    try:
+        seconds = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a number of seconds") from None
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: seconds must be finite and > 0")
+    return seconds
+
+
+def _port(text: str) -> int:
+    """--operator-port: a TCP port, 0 to 65535 (0: a free one)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port is 0 to 65535 (0: a free one)")
+    return port
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from deploy.record.columns import TRACE_COLUMNS
     from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
@@ -112,6 +141,12 @@ def _run(args: argparse.Namespace) -> int:
             f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
             "run.rrd when it ends (open it with rerun)"
         )
+    # A busy operator port refuses the run before it makes anything; a --slcan run's controller
+    # takes a free port unless given one, a --processes run's always does.
+    if not args.processes:
+        _check_operator_port(
+            scenario, 0 if args.slcan and args.operator_port is None else args.operator_port
+        )
     out = RunDirectory(args.out)
     out.begin()
     telemetry = None
@@ -173,6 +208,7 @@ def _controller(args: argparse.Namespace) -> int:
     from deploy.runs.nodes import run_controller
 
     scenario = config.load(args.config)
+    _check_operator_port(scenario, args.operator_port)
     out = RunDirectory(args.out)
     out.begin()
     interface = args.interface or scenario.bus.interface
@@ -600,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
-    run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
+    run.add_argument("--operator-port", type=_port, default=None, help="override operator.port")
     run.set_defaults(handler=_run)
 
     node_options = argparse.ArgumentParser(add_help=False)
@@ -614,7 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     controller.add_argument("--out", default="runs/controller", help="output directory")
     controller.add_argument(
-        "--operator-port", type=int, default=None, help="override operator.port"
+        "--operator-port", type=_port, default=None, help="override operator.port"
     )
     controller.add_argument(
         "--lean",
@@ -632,7 +668,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     firmware.add_argument("--out", help="directory for plant.csv (the true pose)")
     firmware.add_argument("--no-noise", action="store_true")
-    firmware.add_argument("--duration", type=float, help="stop after this many seconds")
+    firmware.add_argument(
+        "--duration", type=_seconds, metavar="SECONDS", help="stop after this many seconds"
+    )
     firmware.add_argument(
         "--serve",
         action="store_true",
@@ -741,7 +779,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--stress-duration",
-        type=float,
+        type=_seconds,
         default=60.0,
         metavar="S",
         help="seconds of each stressed run (default 60)",

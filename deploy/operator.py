@@ -131,18 +131,7 @@ class OperatorServer:
         self.max_connections = settings.max_connections
         self.refused = 0
         """Clients turned away: too many connections, over-long lines, floods."""
-        family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
-        self.listener = socket.socket(family, socket.SOCK_STREAM)
-        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        port = settings.port if port is None else port
-        try:
-            self.listener.bind((settings.host, port))
-        except OSError as exc:
-            self.listener.close()
-            raise ConfigError(
-                f"operator.port: cannot listen on {settings.host}:{port}: {exc.strerror}"
-            ) from None
-        self.listener.listen(64)
+        self.listener = _listen(settings, port)
         self.listener.setblocking(False)
         self.server_address = self.listener.getsockname()
         self.selector = selectors.DefaultSelector()
@@ -400,6 +389,32 @@ def send_command(url: str, line: str, timeout: float = 2.0, token: str | None = 
             return reply
     except (serial.SerialException, ValueError) as exc:
         raise MecanumHilError(f"cannot open the operator link {url}: {exc}") from None
+
+
+def _listen(settings: config.Operator, port: int | None) -> socket.socket:
+    """A TCP socket listening on the operator's host and ``port`` (None: operator.port), or a
+    ConfigError naming the address and the system's reason (another program has the port)."""
+    family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
+    listener = socket.socket(family, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    port = settings.port if port is None else port
+    try:
+        listener.bind((settings.host, port))
+        listener.listen(64)
+    except OSError as exc:
+        listener.close()
+        raise ConfigError(
+            f"operator.port: cannot listen on {settings.host}:{port}: {exc.strerror}"
+        ) from None
+    return listener
+
+
+def check_port(settings: config.Operator, port: int | None = None) -> None:
+    """Refuse a run whose operator port another program holds before the run makes anything
+    (its output directory, its processes): the ConfigError its channel would raise later. The
+    port is let go at once; taken in between, the run's own start refuses it."""
+    if settings.enabled and (settings.port if port is None else port) != 0:
+        _listen(settings, port).close()
 
 
 def start_channels(

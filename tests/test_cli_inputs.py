@@ -1,6 +1,7 @@
 """Bad command-line inputs exit 2 with one line naming what was wrong (no traceback unless
 --debug, and then exit 2 too)."""
 
+import socket
 from pathlib import Path
 
 import pytest
@@ -70,3 +71,52 @@ def test_debug_exits_2_as_without_it_with_the_traceback(tmp_path, capsys, scenar
     assert err.strip().splitlines()[-1] == (
         f"mecanum-hil: error: {target}: exists and is not a directory"
     )
+
+
+@pytest.mark.parametrize("port", ["-1", "65536", "http"])
+@pytest.mark.parametrize("command", ["run", "controller"])
+def test_an_operator_port_out_of_range_is_refused(tmp_path, capsys, scenario, command, port):
+    line = usage_error(capsys, [command, str(scenario), "--out", str(tmp_path / "o"),
+                                "--operator-port", port])  # fmt: skip
+    assert line.startswith(f"mecanum-hil {command}: error: argument --operator-port: '{port}'")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.fixture
+def busy_port():
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    holder.listen(1)
+    try:
+        yield holder.getsockname()[1]
+    finally:
+        holder.close()
+
+
+@pytest.mark.parametrize(
+    "argv", [["run"], ["run", "--realtime"], ["run", "--slcan"], ["controller"]],
+    ids=["lockstep", "realtime", "slcan", "controller"],
+)  # fmt: skip
+def test_a_busy_operator_port_refuses_the_run_before_it_makes_anything(
+    tmp_path, capsys, scenario, busy_port, argv
+):
+    out = tmp_path / "out"
+    command = [*argv[:1], str(scenario), *argv[1:]]
+    assert main([*command, "--out", str(out), "--operator-port", str(busy_port)]) == 2
+    line = error_line(capsys)
+    assert line == (
+        f"mecanum-hil: error: operator.port: cannot listen on 127.0.0.1:{busy_port}: "
+        "Address already in use"
+    )
+    assert not out.exists()
+    # A directory a previous run left is left as it was (its summary.json too).
+    out.mkdir()
+    (out / "summary.json").write_text("{}\n")
+    assert main([*command, "--out", str(out), "--operator-port", str(busy_port)]) == 2
+    assert [p.name for p in out.iterdir()] == ["summary.json"]
+
+
+@pytest.mark.parametrize("seconds", ["-5", "0", "nan", "inf", "soon"])
+def test_bench_refuses_a_stress_duration_that_is_no_time(capsys, seconds):
+    line = usage_error(capsys, ["bench", "--stress", "--stress-duration", seconds])
+    assert line.startswith(f"mecanum-hil bench: error: argument --stress-duration: '{seconds}'")
