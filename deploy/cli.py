@@ -13,6 +13,7 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from controller.supervisor import MODE_NAMES
 from mecanum import __version__, catalog, config
@@ -26,6 +27,18 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 """128 + the signal's number, as a shell reports a process a signal ended."""
 CONFIG_HELP = "scenario YAML file, or a built-in scenario's name (mecanum-hil list)"
+
+
+def _scenario(args: argparse.Namespace) -> config.Scenario:
+    """The scenario of CONFIG, shortened to ``--duration`` where the command has it."""
+    scenario = config.load(args.config)
+    seconds = getattr(args, "duration", None)
+    if seconds is None:
+        return scenario
+    try:
+        return config.shortened(scenario, seconds)
+    except config.ConfigError as exc:
+        raise config.ConfigError(f"--duration {seconds:g}: {exc}") from None
 
 
 def _check_operator_port(scenario: config.Scenario, port: int | None) -> None:
@@ -57,6 +70,15 @@ def _port(text: str) -> int:
     return port
 
 
+DURATION_OPTION: dict[str, Any] = {
+    "type": _seconds,
+    "metavar": "SECONDS",
+    "help": "shorten the scenario to this many seconds (settle_time at most half of them, "
+    "the sigma switches after them dropped)",
+}
+"""--duration of the commands that run a scenario (config.shortened)."""
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from deploy.record.columns import TRACE_COLUMNS
     from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
@@ -65,7 +87,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from deploy.tools.progress import progress_bar
     from deploy.tools.simulate import simulate
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     out = RunDirectory(args.out)
     out.begin()
     with progress_bar(scenario.duration, f"simulate {Path(args.config).name}") as update:
@@ -135,7 +157,7 @@ def _run(args: argparse.Namespace) -> int:
     from deploy.runs.lockstep import InProcessRun
     from deploy.tools.progress import progress_bar
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     if (args.processes or args.realtime) and args.viewer != "none":
         raise config.ConfigError(
             f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
@@ -153,7 +175,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.processes:
         from deploy.runs.separate import run_processes
 
-        summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
+        summary = run_processes(
+            scenario, Path(args.config), out, noise=not args.no_noise, duration=args.duration
+        )
     elif args.realtime:
         from deploy.runs.separate import run_realtime
 
@@ -207,7 +231,7 @@ def _controller(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
     from deploy.runs.nodes import run_controller
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     _check_operator_port(scenario, args.operator_port)
     out = RunDirectory(args.out)
     out.begin()
@@ -523,7 +547,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     resolved = scenario.model_dump(mode="json")
     if not args.get:
         print(json.dumps(resolved, indent=2))
@@ -619,6 +643,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--controller", choices=("unified", "naive"), default="unified")
     simulate.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     simulate.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
+    simulate.add_argument("--duration", **DURATION_OPTION)
     simulate.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", help="controller + firmware simulator over a CAN bus")
@@ -637,6 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     run.add_argument("--operator-port", type=_port, default=None, help="override operator.port")
+    run.add_argument("--duration", **DURATION_OPTION)
     run.set_defaults(handler=_run)
 
     node_options = argparse.ArgumentParser(add_help=False)
@@ -652,6 +678,7 @@ def build_parser() -> argparse.ArgumentParser:
     controller.add_argument(
         "--operator-port", type=_port, default=None, help="override operator.port"
     )
+    controller.add_argument("--duration", **DURATION_OPTION)
     controller.add_argument(
         "--lean",
         action="store_true",
@@ -810,6 +837,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="print one resolved value as JSON (for scripts); repeated: one a line, in order",
     )
     check.add_argument("--raw", action="store_true", help="with --get: strings without quotes")
+    check.add_argument("--duration", **DURATION_OPTION)
     check.set_defaults(handler=_check)
 
     schema = commands.add_parser("schema", help="print the JSON schema of scenario files")

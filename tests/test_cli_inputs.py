@@ -1,6 +1,8 @@
 """Bad command-line inputs exit 2 with one line naming what was wrong (no traceback unless
---debug, and then exit 2 too)."""
+--debug, and then exit 2 too); ``--duration`` shortens the scenario of the commands that run
+one, as :func:`mecanum.config.shortened` does."""
 
+import json
 import socket
 from pathlib import Path
 
@@ -8,7 +10,8 @@ import pytest
 import yaml
 
 from deploy.cli import main
-from tests.conftest import scenario_data
+from mecanum import config
+from tests.conftest import LOADED_MACHINE, scenario_data
 
 SHORT = {"duration": 4.0, "settle_time": 2.0, "sigma": {"initial": 0, "switches": [[1.0, 1]]}}
 
@@ -62,6 +65,15 @@ def test_a_json_file_that_cannot_be_written_is_one_line(tmp_path, capsys):
         _write_json(str(tmp_path / "nowhere" / "rows.json"), [])
 
 
+@pytest.mark.parametrize("port", ["-1", "65536", "http"])
+@pytest.mark.parametrize("command", ["run", "controller"])
+def test_an_operator_port_out_of_range_is_refused(tmp_path, capsys, scenario, command, port):
+    line = usage_error(capsys, [command, str(scenario), "--out", str(tmp_path / "o"),
+                                "--operator-port", port])  # fmt: skip
+    assert line.startswith(f"mecanum-hil {command}: error: argument --operator-port: '{port}'")
+    assert not (tmp_path / "o").exists()
+
+
 def test_debug_exits_2_as_without_it_with_the_traceback(tmp_path, capsys, scenario):
     target = tmp_path / "taken"
     target.write_text("")
@@ -71,15 +83,6 @@ def test_debug_exits_2_as_without_it_with_the_traceback(tmp_path, capsys, scenar
     assert err.strip().splitlines()[-1] == (
         f"mecanum-hil: error: {target}: exists and is not a directory"
     )
-
-
-@pytest.mark.parametrize("port", ["-1", "65536", "http"])
-@pytest.mark.parametrize("command", ["run", "controller"])
-def test_an_operator_port_out_of_range_is_refused(tmp_path, capsys, scenario, command, port):
-    line = usage_error(capsys, [command, str(scenario), "--out", str(tmp_path / "o"),
-                                "--operator-port", port])  # fmt: skip
-    assert line.startswith(f"mecanum-hil {command}: error: argument --operator-port: '{port}'")
-    assert not (tmp_path / "o").exists()
 
 
 @pytest.fixture
@@ -120,3 +123,75 @@ def test_a_busy_operator_port_refuses_the_run_before_it_makes_anything(
 def test_bench_refuses_a_stress_duration_that_is_no_time(capsys, seconds):
     line = usage_error(capsys, ["bench", "--stress", "--stress-duration", seconds])
     assert line.startswith(f"mecanum-hil bench: error: argument --stress-duration: '{seconds}'")
+
+
+@pytest.mark.parametrize("seconds", ["-1", "0", "nan"])
+@pytest.mark.parametrize("command", ["run", "simulate", "controller", "check"])
+def test_a_duration_that_is_no_time_is_refused(tmp_path, capsys, scenario, command, seconds):
+    out = [] if command == "check" else ["--out", str(tmp_path / "o")]
+    line = usage_error(capsys, [command, str(scenario), *out, "--duration", seconds])
+    assert line == (
+        f"mecanum-hil {command}: error: argument --duration: '{seconds}': "
+        "seconds must be finite and > 0"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", ["run", "simulate", "controller", "check"])
+def test_a_duration_longer_than_the_scenario_is_one_line(tmp_path, capsys, scenario, command):
+    out = [] if command == "check" else ["--out", str(tmp_path / "o")]
+    assert main([command, str(scenario), *out, "--duration", "4.5"]) == 2
+    assert error_line(capsys) == (
+        "mecanum-hil: error: --duration 4.5: 4.5 s is longer than the scenario (4 s)"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+def test_check_shows_the_shortened_scenario(capsys, scenario):
+    argv = ["check", str(scenario), "--duration", "0.5", "--get", "duration", "--get", "sigma"]
+    assert main([*argv, "--get", "settle_time"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == ["0.5", json.dumps({"initial": 0, "switches": []}), "0.25"]
+
+
+def test_a_run_shortened_by_duration_is_the_file_shortened_by_hand(tmp_path, scenario):
+    by_hand = tmp_path / "by-hand.yaml"
+    data = scenario_data(**SHORT, operator={"port": 0})
+    data.update(duration=1.5, settle_time=0.75, sigma={"initial": 0, "switches": [[1.0, 1]]})
+    by_hand.write_text(yaml.safe_dump(data))
+    outputs = []
+    for path, shorter in ((scenario, ["--duration", "1.5"]), (by_hand, [])):
+        out = tmp_path / path.stem
+        assert main(["run", str(path), "--out", str(out), "--no-noise", *shorter]) == 0
+        outputs.append([(out / name).read_bytes() for name in ("trace.csv", "can.log")])
+        assert json.loads((out / "summary.json").read_text())["duration"] == pytest.approx(1.5)
+    assert outputs[0] == outputs[1]
+
+
+def test_simulate_runs_for_the_duration(tmp_path, scenario):
+    out = tmp_path / "sim"
+    assert main(["simulate", str(scenario), "--out", str(out), "--duration", "1"]) == 0
+    rows = (out / "trace.csv").read_text().strip().splitlines()
+    assert float(rows[-1].split(",")[0]) == pytest.approx(1.0)
+
+
+def test_a_processes_run_gives_its_controller_the_duration(tmp_path):
+    # The controller's process reads the scenario's file again: --duration must reach it.
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(scenario_data(**SHORT, **LOADED_MACHINE)))
+    out = tmp_path / "out"
+    argv = ["run", str(path), "--out", str(out), "--processes", "--duration", "1.5"]
+    assert main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["duration"] == pytest.approx(1.5) and summary["stop_reason"] is None
+
+
+def test_the_bench_shortens_its_runs_with_shortened():
+    # The bench, the kill matrix and --duration: one rule, config.shortened.
+    from deploy.tools.bench import _at_rate
+
+    scenario = config.validate(scenario_data(**SHORT))
+    at = _at_rate(scenario, 200.0, 2.0)
+    assert (at.duration, at.settle_time, at.sigma.switches) == (2.0, 1.0, [(1.0, 1)])
+    assert at.controller.rate_hz == 200.0
+    assert _at_rate(scenario, 100.0, 10.0).duration == 10.0  # the bench's runs may be longer

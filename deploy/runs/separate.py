@@ -50,8 +50,15 @@ STARTUP_GRACE = 1.5
 
 
 def run_processes(
-    scenario: config.Scenario, config_path: Path, out: RunDirectory, noise: bool = True
+    scenario: config.Scenario,
+    config_path: Path,
+    out: RunDirectory,
+    noise: bool = True,
+    duration: float | None = None,
 ) -> dict[str, Any]:
+    """--processes: the simulated drives and the controller each in a process of its own, on a
+    bus served here. ``duration``: the controller's ``--duration`` (the scenario, shortened so,
+    is ``scenario``; the drives serve until the run ends them)."""
     # Until the wait below, what is acquired here is not yet in its cleanup's hands: a signal
     # meanwhile is kept, and acts in the wait, as one during the run does.
     held = HeldSignals()
@@ -63,7 +70,7 @@ def run_processes(
         notifier = can.Notifier(
             logger_bus, [lambda m: bus_log.record(m, time.monotonic() - start_at)]
         )
-        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise)
+        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise, duration)
     except BaseException:
         held.release()
         raise
@@ -139,9 +146,11 @@ def _start_nodes(
     url: str,
     start_at: float,
     noise: bool,
+    duration: float | None = None,
 ) -> tuple[subprocess.Popen[Any], subprocess.Popen[Any]]:
     """The simulated drives' and the controller's processes of a --processes run, on the bus
-    served at ``url``, their t = 0 at monotonic ``start_at``."""
+    served at ``url``, their t = 0 at monotonic ``start_at``; ``duration``: the controller's
+    --duration."""
     common = ["--interface", "remote", "--channel", url, "--out", str(out.path),
               "--start-at", repr(start_at)]  # fmt: skip
     command = [sys.executable, "-m", "deploy"]
@@ -150,9 +159,10 @@ def _start_nodes(
         [*command, "firmware-sim", str(config_path), *common, *([] if noise else ["--no-noise"])],
         env=env,
     )
+    shorter = [] if duration is None else ["--duration", repr(duration)]
     controller = start_child(
         [*command, "controller", str(config_path), *common, "--operator-port", "0",
-         "--part-of-run"],
+         "--part-of-run", *shorter],
         env=env,
         stdout=subprocess.DEVNULL,
     )  # fmt: skip
