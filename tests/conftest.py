@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import copy
 import functools
+import logging
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -113,6 +115,21 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     if report.skipped and isinstance(longrepr, tuple) and NO_REFERENCE in str(longrepr[2]):
         report.longrepr = (__file__, reference_database.__code__.co_firstlineno, longrepr[2])
     return report
+
+
+@pytest.fixture
+def debug_logging() -> Iterator[None]:
+    """For a test that runs ``main(["--debug", ...])`` in the suite's process: the stack's loggers
+    as they were after it (the handler --debug adds writes to this test's captured stderr, which
+    is closed in a later test: a 'Logging error' traceback there)."""
+    loggers = [
+        logging.getLogger(name) for name in ("mecanum", "controller", "firmware_sim", "deploy")
+    ]
+    saved = [(logger, logger.level, list(logger.handlers)) for logger in loggers]
+    yield
+    for logger, level, handlers in saved:
+        logger.setLevel(level)
+        logger.handlers[:] = handlers
 
 
 @pytest.fixture

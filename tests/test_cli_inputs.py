@@ -74,7 +74,7 @@ def test_an_operator_port_out_of_range_is_refused(tmp_path, capsys, scenario, co
     assert not (tmp_path / "o").exists()
 
 
-def test_debug_exits_2_as_without_it_with_the_traceback(tmp_path, capsys, scenario):
+def test_debug_exits_2_as_without_it_with_the_traceback(tmp_path, capsys, scenario, debug_logging):
     target = tmp_path / "taken"
     target.write_text("")
     assert main(["--debug", "run", str(scenario), "--out", str(target)]) == 2

@@ -214,7 +214,7 @@ def test_console_script_reports_without_traceback(tmp_path):
     assert "robot.wheel_radius = -1.0" in result.stderr
 
 
-def test_debug_flag_shows_the_traceback_and_exits_2_as_without_it(tmp_path, capsys):
+def test_debug_flag_shows_the_traceback_and_exits_2_as_without_it(tmp_path, capsys, debug_logging):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
     assert main(["--debug", "check", str(path)]) == 2
     err = capsys.readouterr().err
