@@ -10,8 +10,10 @@ import json
 import math
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from controller.supervisor import MODE_NAMES
 from mecanum import __version__, catalog, config
@@ -27,6 +29,56 @@ EXIT_TERMINATED = 143
 CONFIG_HELP = "scenario YAML file, or a built-in scenario's name (mecanum-hil list)"
 
 
+def _scenario(args: argparse.Namespace) -> config.Scenario:
+    """The scenario of CONFIG, shortened to ``--duration`` where the command has it."""
+    scenario = config.load(args.config)
+    seconds = getattr(args, "duration", None)
+    if seconds is None:
+        return scenario
+    try:
+        return config.shortened(scenario, seconds)
+    except config.ConfigError as exc:
+        raise config.ConfigError(f"--duration {seconds:g}: {exc}") from None
+
+
+def _check_operator_port(scenario: config.Scenario, port: int | None) -> None:
+    """A busy operator port refuses the run before it makes its output directory."""
+    from deploy.operator import check_port
+
+    check_port(scenario.operator, port)
+
+
+def _seconds(text: str) -> float:
+    """A duration option: a finite number of seconds > 0."""
+    try:
+        seconds = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a number of seconds") from None
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: seconds must be finite and > 0")
+    return seconds
+
+
+def _port(text: str) -> int:
+    """--operator-port: a TCP port, 0 to 65535 (0: a free one)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port is 0 to 65535 (0: a free one)")
+    return port
+
+
+DURATION_OPTION: dict[str, Any] = {
+    "type": _seconds,
+    "metavar": "SECONDS",
+    "help": "shorten the scenario to this many seconds (settle_time at most half of them, "
+    "the sigma switches after them dropped)",
+}
+"""--duration of the commands that run a scenario (config.shortened)."""
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from deploy.record.columns import TRACE_COLUMNS
     from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
@@ -35,7 +87,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from deploy.tools.progress import progress_bar
     from deploy.tools.simulate import simulate
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     out = RunDirectory(args.out)
     out.begin()
     with progress_bar(scenario.duration, f"simulate {Path(args.config).name}") as update:
@@ -105,11 +157,17 @@ def _run(args: argparse.Namespace) -> int:
     from deploy.runs.lockstep import InProcessRun
     from deploy.tools.progress import progress_bar
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     if (args.processes or args.realtime) and args.viewer != "none":
         raise config.ConfigError(
             f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
             "run.rrd when it ends (open it with rerun)"
+        )
+    # A busy operator port refuses the run before it makes anything; a --slcan run's controller
+    # takes a free port unless given one, a --processes run's always does.
+    if not args.processes:
+        _check_operator_port(
+            scenario, 0 if args.slcan and args.operator_port is None else args.operator_port
         )
     out = RunDirectory(args.out)
     out.begin()
@@ -117,7 +175,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.processes:
         from deploy.runs.separate import run_processes
 
-        summary = run_processes(scenario, Path(args.config), out, noise=not args.no_noise)
+        summary = run_processes(
+            scenario, Path(args.config), out, noise=not args.no_noise, duration=args.duration
+        )
     elif args.realtime:
         from deploy.runs.separate import run_realtime
 
@@ -173,7 +233,8 @@ def _controller(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
     from deploy.runs.nodes import run_controller
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
+    _check_operator_port(scenario, args.operator_port)
     out = RunDirectory(args.out)
     out.begin()
     interface = args.interface or scenario.bus.interface
@@ -211,14 +272,13 @@ def _controller(args: argparse.Namespace) -> int:
 
 
 def _firmware(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import RunDirectory
+    from deploy.record.outputs import RunDirectory, make_directory
     from deploy.runs.nodes import run_firmware
 
     scenario = config.load(args.config)
     out = None
     if args.out:
-        out = RunDirectory(args.out)
-        out.path.mkdir(parents=True, exist_ok=True)
+        out = RunDirectory(make_directory(Path(args.out)))
     if args.slcan_server:
         from deploy.slcan.bridge import serve_firmware
         from deploy.slcan.server import parse_address
@@ -276,13 +336,13 @@ def _operator(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from deploy.record.outputs import make_directory
     from deploy.tools.compare import compare_figure, load_run, table
 
     directories = [Path(args.dir_a), Path(args.dir_b)]
     runs = [(d.resolve().name, *load_run(d)) for d in directories]
     print(table([(name, summary) for name, summary, _, _ in runs]))
-    out = Path(args.out) if args.out else directories[0]
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_directory(Path(args.out)) if args.out else directories[0]
     path = compare_figure(
         [(name, columns, rows) for name, _, columns, rows in runs],
         out / f"compare-{runs[0][0]}-{runs[1][0]}.png",
@@ -345,9 +405,9 @@ def _identify(args: argparse.Namespace) -> int:
     if args.out:
         from deploy.bus.buses import TappedBus
         from deploy.bus.buslog import CAN_LOG, BusLog
+        from deploy.record.outputs import make_directory
 
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = make_directory(Path(args.out))
         bus_log = BusLog(out / CAN_LOG)
         log = bus_log
 
@@ -382,7 +442,12 @@ def _identify(args: argparse.Namespace) -> int:
 def _write_json(path: str | None, data: object) -> None:
     """The --json file of a command, when one was asked for."""
     if path:
-        Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        from deploy.record.outputs import OutputError
+
+        try:
+            Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise OutputError(f"{path}: not written: {exc.strerror}") from None
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -421,14 +486,14 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from deploy.record.outputs import make_directory
     from deploy.tools import campaign
     from deploy.tools.progress import progress_bar
     from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
     plan = sweep.load(args.sweep)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_directory(Path(args.out))
     for name in (campaign.RESULTS, campaign.CAMPAIGN, campaign.FIGURE):
         (out / name).unlink(missing_ok=True)  # a previous campaign's outputs would mislead
     runs = out / campaign.RUNS if args.keep_runs else None
@@ -490,7 +555,7 @@ def _sweep(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     from controller.feasibility import check
 
-    scenario = config.load(args.config)
+    scenario = _scenario(args)
     for line in check(scenario, Path(args.config).name):
         print(f"warning: {line}", file=sys.stderr)
     resolved = scenario.model_dump(mode="json")
@@ -588,6 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--controller", choices=("unified", "naive"), default="unified")
     simulate.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     simulate.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
+    simulate.add_argument("--duration", **DURATION_OPTION)
     simulate.set_defaults(handler=_simulate)
 
     run = commands.add_parser("run", help="controller + firmware simulator over a CAN bus")
@@ -605,7 +671,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--no-noise", action="store_true", help="ignore the scenario's noise")
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
-    run.add_argument("--operator-port", type=int, default=None, help="override operator.port")
+    run.add_argument("--operator-port", type=_port, default=None, help="override operator.port")
+    run.add_argument("--duration", **DURATION_OPTION)
     run.set_defaults(handler=_run)
 
     node_options = argparse.ArgumentParser(add_help=False)
@@ -619,8 +686,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     controller.add_argument("--out", default="runs/controller", help="output directory")
     controller.add_argument(
-        "--operator-port", type=int, default=None, help="override operator.port"
+        "--operator-port", type=_port, default=None, help="override operator.port"
     )
+    controller.add_argument("--duration", **DURATION_OPTION)
     controller.add_argument(
         "--lean",
         action="store_true",
@@ -637,7 +705,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     firmware.add_argument("--out", help="directory for plant.csv (the true pose)")
     firmware.add_argument("--no-noise", action="store_true")
-    firmware.add_argument("--duration", type=float, help="stop after this many seconds")
+    firmware.add_argument(
+        "--duration", type=_seconds, metavar="SECONDS", help="stop after this many seconds"
+    )
     firmware.add_argument(
         "--serve",
         action="store_true",
@@ -746,7 +816,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--stress-duration",
-        type=float,
+        type=_seconds,
         default=60.0,
         metavar="S",
         help="seconds of each stressed run (default 60)",
@@ -777,6 +847,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="print one resolved value as JSON (for scripts); repeated: one a line, in order",
     )
     check.add_argument("--raw", action="store_true", help="with --get: strings without quotes")
+    check.add_argument("--duration", **DURATION_OPTION)
     check.set_defaults(handler=_check)
 
     schema = commands.add_parser("schema", help="print the JSON schema of scenario files")
@@ -835,24 +906,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _resolve_builtins(args)
         return int(args.handler(args))
-    except ReportedError:
-        if args.debug:
-            raise
-        return EXIT_ERROR
     except MecanumHilError as exc:
-        if args.debug:
-            raise
-        print(f"mecanum-hil: error: {exc}", file=sys.stderr)
+        _traceback(args)
+        if not isinstance(exc, ReportedError):  # else said by a process of the run already
+            print(f"mecanum-hil: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt as exc:
-        if args.debug:
-            raise
+        _traceback(args)
         if child:  # a part of a run, ended by the run: the run reports, in one line
             return 0 if isinstance(exc, Terminated) else EXIT_INTERRUPTED
         name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
         where = f": outputs in {args.out}/" if getattr(args, "out", None) else ""
         print(f"mecanum-hil: interrupted by {name}{where}", file=sys.stderr)
         return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+
+
+def _traceback(args: argparse.Namespace) -> None:
+    """--debug: the traceback of what ended the command, before its usual line and exit status."""
+    if args.debug:
+        traceback.print_exc()
 
 
 def _debug_logging() -> None:

@@ -32,6 +32,28 @@ def mutate(path_keys, value):
 BAD = [
     ("unknown key", {**scenario_data(), "durration": 3.0}, "durration: unknown key"),
     (
+        "misspelled required key",
+        {**{k: v for k, v in scenario_data().items() if k != "duration"}, "duraton": 40.0},
+        "duraton: unknown key (did you mean duration?); duration: required key is missing",
+    ),
+    (
+        "misspelled required key of a section",
+        {
+            **scenario_data(),
+            "robot": {
+                **{k: v for k, v in scenario_data()["robot"].items() if k != "wheel_radius"},
+                "wheel_radus": 0.05,
+            },
+        },
+        "robot.wheel_radus: unknown key (did you mean wheel_radius?); "
+        "robot.wheel_radius: required key is missing",
+    ),
+    (
+        "misspelled optional key",
+        {**{k: v for k, v in scenario_data().items() if k != "settle_time"}, "settle_tme": 1.0},
+        "settle_tme: unknown key (did you mean settle_time?)",
+    ),
+    (
         "negative radius",
         mutate(["trajectory", "position", "radius"], -8.0),
         "trajectory.position.radius = -8.0",
@@ -197,10 +219,40 @@ def test_console_script_reports_without_traceback(tmp_path):
     assert "robot.wheel_radius = -1.0" in result.stderr
 
 
-def test_debug_flag_shows_the_traceback(tmp_path):
+def test_debug_flag_shows_the_traceback_and_exits_2_as_without_it(tmp_path, capsys, debug_logging):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
-    with pytest.raises(ConfigError):
-        main(["--debug", "check", str(path)])
+    assert main(["--debug", "check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback (most recent call last):")
+    assert "mecanum.errors.ConfigError: bad.yaml: robot.wheel_radius = -1.0" in err
+    assert err.splitlines()[-1].startswith("mecanum-hil: error: bad.yaml: robot.wheel_radius")
+
+
+def test_shortened_cuts_the_run_as_every_short_run_of_the_stack_does():
+    data = scenario_data(settle_time=10.0, sigma={"initial": 0, "switches": [[5.0, 1], [20.0, 0]]})
+    scenario = config.validate(data)
+    short = config.shortened(scenario, 12.0)
+    assert (short.duration, short.settle_time) == (12.0, 6.0)  # settle_time at most half
+    assert short.sigma.switches == [(5.0, 1)]  # the switch at 20 s is after the end
+    assert short.model_dump(exclude={"duration", "settle_time", "sigma"}) == scenario.model_dump(
+        exclude={"duration", "settle_time", "sigma"}
+    )
+    assert config.shortened(scenario, 40.0).settle_time == 10.0  # the whole run: unchanged
+    assert config.shortened(scenario, 60.0, longer=True).duration == 60.0  # the bench's runs
+
+
+@pytest.mark.parametrize(
+    ("seconds", "expected"),
+    [
+        (0.0, "0 s: a run lasts more than 0 s"),
+        (-5.0, "-5 s: a run lasts more than 0 s"),
+        (float("nan"), "nan s: a run lasts more than 0 s"),
+        (41.0, r"41 s is longer than the scenario \(40 s\)"),
+    ],
+)
+def test_shortened_refuses_what_is_no_shorter_run(seconds, expected):
+    with pytest.raises(ConfigError, match=expected):
+        config.shortened(config.validate(scenario_data()), seconds)
 
 
 def test_readme_reference_matches_the_schema():

@@ -23,10 +23,10 @@ import can
 import numpy as np
 
 from deploy.bus.buses import LoopbackServer, open_bus
-from deploy.lifetime import HeldSignals, start_child, uninterrupted
-from deploy.pacing import Terminated
 from deploy.bus.buslog import CAN_LOG, BusLog
 from deploy.bus.faults import SETTLE_AFTER_STOP
+from deploy.lifetime import HeldSignals, start_child, uninterrupted
+from deploy.pacing import Terminated
 from deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS, hil_rows
 from deploy.record.outputs import RunDirectory, output_failed, read_trace
 from deploy.record.recorder import whole_lines
@@ -50,8 +50,15 @@ STARTUP_GRACE = 1.5
 
 
 def run_processes(
-    scenario: config.Scenario, config_path: Path, out: RunDirectory, noise: bool = True
+    scenario: config.Scenario,
+    config_path: Path,
+    out: RunDirectory,
+    noise: bool = True,
+    duration: float | None = None,
 ) -> dict[str, Any]:
+    """--processes: the simulated drives and the controller each in a process of its own, on a
+    bus served here. ``duration``: the controller's ``--duration`` (the scenario, shortened so,
+    is ``scenario``; the drives serve until the run ends them)."""
     # Until the wait below, what is acquired here is not yet in its cleanup's hands: a signal
     # meanwhile is kept, and acts in the wait, as one during the run does.
     held = HeldSignals()
@@ -63,7 +70,7 @@ def run_processes(
         notifier = can.Notifier(
             logger_bus, [lambda m: bus_log.record(m, time.monotonic() - start_at)]
         )
-        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise)
+        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise, duration)
     except BaseException:
         held.release()
         raise
@@ -91,7 +98,9 @@ def run_processes(
             died = process_death(firmware, "simulated drives")
             if died is None and controller.poll() is not None and controller.returncode < 0:
                 died = process_death(controller, "controller")
-            _end_drives(scenario, firmware, watchdogs=died is not None and died["process"] == "controller")
+            _end_drives(
+                scenario, firmware, watchdogs=died is not None and died["process"] == "controller"
+            )
             notifier.stop()
             logger_bus.shutdown()
             bus_log.close()
@@ -137,9 +146,11 @@ def _start_nodes(
     url: str,
     start_at: float,
     noise: bool,
+    duration: float | None = None,
 ) -> tuple[subprocess.Popen[Any], subprocess.Popen[Any]]:
     """The simulated drives' and the controller's processes of a --processes run, on the bus
-    served at ``url``, their t = 0 at monotonic ``start_at``."""
+    served at ``url``, their t = 0 at monotonic ``start_at``; ``duration``: the controller's
+    --duration."""
     common = ["--interface", "remote", "--channel", url, "--out", str(out.path),
               "--start-at", repr(start_at)]  # fmt: skip
     command = [sys.executable, "-m", "deploy"]
@@ -148,9 +159,10 @@ def _start_nodes(
         [*command, "firmware-sim", str(config_path), *common, *([] if noise else ["--no-noise"])],
         env=env,
     )
+    shorter = [] if duration is None else ["--duration", repr(duration)]
     controller = start_child(
         [*command, "controller", str(config_path), *common, "--operator-port", "0",
-         "--part-of-run"],
+         "--part-of-run", *shorter],
         env=env,
         stdout=subprocess.DEVNULL,
     )  # fmt: skip
@@ -362,8 +374,10 @@ def _announced(process: subprocess.Popen[str], prefix: str, timeout: float = 30.
         code: int | str | None = process.wait(timeout=1.0)
     except subprocess.TimeoutExpired:
         code = "still running"
-    cause = f"killed by {signal.Signals(-code).name}" if isinstance(code, int) and code < 0 else (
-        f"exit code {code}"
+    cause = (
+        f"killed by {signal.Signals(-code).name}"
+        if isinstance(code, int) and code < 0
+        else f"exit code {code}"
     )
     raise MecanumHilError(f"the simulated drives did not serve their bus ({cause})")
 
@@ -406,11 +420,7 @@ def _merge(
     firmware_file = out.file(FIRMWARE_SUMMARY)
     firmware = json.loads(firmware_file.read_text()) if firmware_file.is_file() else {}
     t_node = rows[:, columns.index("t_node")] if rows.size else np.empty(0)
-    merged = (
-        hil_rows(rows, plant)
-        if rows.size
-        else np.empty((0, len(HIL_COLUMNS)))
-    )
+    merged = hil_rows(rows, plant) if rows.size else np.empty((0, len(HIL_COLUMNS)))
     writer = out.trace_writer(HIL_COLUMNS)
     writer.write_all(merged)
     writer.close()
