@@ -19,9 +19,11 @@ from dataclasses import dataclass, field
 import can
 
 from controller.energy_meter import EnergyMeter
+from controller.witness import ImuView
 from mecanum import config, endpoints
 from mecanum.endpoints import OPCODE_READ, EndpointTable, Version
-from mecanum.errors import BusError, SafetyError
+from mecanum.errors import BusError, ProtocolError, SafetyError
+from mecanum.imu import ImuCodec
 from mecanum.kinematics import WHEELS, Wheel
 from mecanum.protocol import (
     AxisState,
@@ -155,7 +157,19 @@ class DriveBank:
         """[s] How long one send may wait for room in the interface's transmit queue."""
         # Only the robot's drives' frames reach the bank (in the kernel, on SocketCAN): another
         # device's traffic on the same bus, however much, costs the loop nothing.
-        bus.set_filters(node_filters(self.drives))
+        self._now = 0.0
+        filters = node_filters(self.drives)
+        self.imu: ImuView | None = None
+        """What the body IMU last sent, when the robot has one."""
+        self._imu_codec: ImuCodec | None = None
+        if robot.imu is not None:
+            self.imu, self._imu_codec = ImuView(), ImuCodec()
+            filters.append(
+                can.typechecking.CanFilter(
+                    can_id=self._imu_codec.can_id, can_mask=0x1FFFFFFF, extended=True
+                )
+            )
+        bus.set_filters(filters)
         self.commanded = False
         """Whether this host has sent the drives a command: a stop before it has nothing to undo,
         and a host command on the bus before it is another host's."""
@@ -174,6 +188,18 @@ class DriveBank:
         """Wheel -> how often start-up sent its configuration again (a frame lost, or the
         drive read back another configuration)."""
 
+    def _imu_frame(self, message: can.Message) -> bool:
+        """Take the body IMU's frame (a malformed one counted); False for any other."""
+        codec, view = self._imu_codec, self.imu
+        assert codec is not None and view is not None
+        if message.arbitration_id != codec.can_id:
+            return False
+        try:
+            view.receive(codec.decode(message), self._now)
+        except ProtocolError as exc:
+            self.counters.bad_frames["imu_" + exc.kind] += 1
+        return True
+
     def label(self, node: int) -> str:
         return f"{node} ({self.wheel_of[node].key})"
 
@@ -189,7 +215,11 @@ class DriveBank:
     def drain(self, t: float) -> None:
         """Handle every waiting frame at host time t [s]."""
         drives, counters, gaps = self.drives, self.counters, self.recording_encoder_gaps
-        for node, command, signals, remote, _ in pending_frames(self.bus, self.codec, counters):
+        other = self._imu_frame if self.imu is not None else None
+        self._now = t
+        for node, command, signals, remote, _ in pending_frames(
+            self.bus, self.codec, counters, other
+        ):
             drive = drives.get(node)
             if drive is None:
                 counters.bad_frames["unexpected_node"] += 1

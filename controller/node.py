@@ -41,6 +41,7 @@ from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
 from controller.startup import Phase, Startup
 from controller.supervisor import ModeController
 from controller.trajectories import Reference, Sample, SigmaSchedule
+from controller.witness import Witness
 from mecanum import config
 from mecanum.errors import SafetyError, SingularityError, StartupError
 from mecanum.kinematics import WHEELS, body_to_world, forward, inverse
@@ -141,6 +142,14 @@ class ControllerNode:
         self._joining = settings.enabled and settings.join
         """Plan a join at the next running period."""
         self.following = Following(scenario)
+        self.witness: Witness | None = None
+        """The body IMU against the wheels, when the robot has one (controller/witness.py)."""
+        if robot.imu is not None:
+            self.witness = Witness(scenario, self.geometry)
+            assert self.bank.imu is not None
+            self.witness.view = self.bank.imu
+        self.warnings: list[str] = []
+        """What the checks that warn (rather than stop) said, once each."""
         self.limited_reason: str | None = None
         """Why a run that reached its end could not follow (ended_by 'limited'), or None."""
 
@@ -250,8 +259,13 @@ class ControllerNode:
             except SafetyError as exc:  # the bus refused the configuration
                 return self.safe_stop(str(exc), t)
             self._track_coasting()
+            if self.witness is not None and self._at_rest():
+                fl, fr, rr, rl = self.bank.wheel_speeds()
+                self.witness.at_rest(t, (fl, fr, rr, rl))
             if started:
                 self.state = NodeState.RUNNING
+                if self.witness is not None:
+                    self.witness.start()
             elif self.startup.phase is Phase.ARMING:
                 self.state = NodeState.ARMING
             return None
@@ -288,6 +302,8 @@ class ControllerNode:
         v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
         if self.running_steps == 0 or self._held is None:
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
+        if self.witness is not None:
+            self._witnessed(t, measured)
         sample = self._joined(self.reference(tau))
         x = [px, py, theta, self.v1, self.v2]
         compensation, law_time, law_sample = self.compensation, tau, sample
@@ -369,6 +385,27 @@ class ControllerNode:
                 math.hypot(*self.join.position),
                 self.join.duration,
             )
+
+    def _at_rest(self) -> bool:
+        """Whether every wheel's latest encoder speed is under ``controller.rest_speed``."""
+        rest = self.scenario.controller.rest_speed
+        return all(
+            drive.encoder_at is not None and abs(drive.velocity * factor) < rest
+            for drive, factor in self._feedback
+        )
+
+    def _witnessed(self, t: float, measured: tuple[float, float, float, float]) -> None:
+        """The wheels against the IMU: a disagreement stops the robot (or warns, once)."""
+        assert self.witness is not None
+        reason = self.witness.check(t, measured)
+        if reason is None:
+            return
+        if self.scenario.controller.imu_on_fault == "stop":
+            raise SafetyError(reason)
+        if not self.warnings:
+            log.warning("%s", reason)
+        if reason not in self.warnings:
+            self.warnings.append(reason)
 
     def _track_coasting(self) -> None:
         """The odometry from the drives' first encoder readings on: a robot that starts moving

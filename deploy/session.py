@@ -212,7 +212,8 @@ class RunSession:
 
 CONTROLLER_SUMMARY_KEYS = (
     "clipped_commands", "shaped_commands", "limited_commands", "limited_share", "min_scale",
-    "join", "join_end", "rms_after_join", "limited", "send_retries", "foreign_frames",
+    "join", "join_end", "rms_after_join", "limited", "imu", "warnings", "send_retries",
+    "foreign_frames",
     "energy_measured",
     "stop_reason", "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch",
     "encoder_disagreement", "encoder_disagreement_window", "operator_refused",
@@ -239,6 +240,8 @@ def controller_figures(
         if node.join is None
         else {"duration": node.join.duration, "distance": math.hypot(*node.join.position)},
         "limited": node.limited_reason,
+        "imu": None if node.witness is None else node.witness.figures(),
+        "warnings": list(node.warnings),
         **node.following.figures(),
         "send_retries": counters.send_retries,
         "bad_frames": dict(counters.bad_frames),

@@ -19,6 +19,7 @@ from firmware_sim import mechanics
 from firmware_sim.axis import Axis, AxisParams
 from firmware_sim.endpoints import serve
 from firmware_sim.handlers import COMMANDS, REPLIES, reboot_action
+from firmware_sim.imu import SimulatedImu
 from mecanum import config
 from mecanum.errors import ProtocolError
 from mecanum.kinematics import WHEELS, Wheel
@@ -103,6 +104,10 @@ class FirmwareNode:
         self.silent_nodes: set[int] = set()
         """Drives without power: they neither send nor handle frames (fault injection)."""
         self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
+        self.imu = (
+            None if robot.imu is None else SimulatedImu(robot.imu, self.plant.pose, self._send)
+        )
+        """The robot's body IMU, when it has one: it sends from the plant's true motion."""
         self._cyclic_every = math.gcd(*self.cyclic_every.values()) if self.cyclic_every else 0
 
     def silence(self, node: int | None = None) -> None:
@@ -220,7 +225,7 @@ class FirmwareNode:
         speeds, angles, torques, means = (
             plant.motor_speed, plant.motor_angle, plant.motor_torque, plant.mean_speed,
         )  # fmt: skip
-        cyclic_every = self._cyclic_every
+        cyclic_every, imu = self._cyclic_every, self.imu
         while self.ticks < target:
             self.ticks += 1
             now = self.ticks * dt
@@ -230,6 +235,8 @@ class FirmwareNode:
             plant.step(laws, dt)
             for i, axis in enumerate(axes):
                 axis.settle(speeds[i], angles[i], torques[i], means[i], dt)
+            if imu is not None:
+                imu.step(now, plant.pose)
             if cyclic_every and self.ticks % cyclic_every == 0:
                 self._cyclic()
         if self.ticks == 0 and target == 0:

@@ -19,6 +19,7 @@ Kind = Literal["scenario", "sweep"]
 SUFFIX = ".yaml"
 SWEEPS = "sweeps"
 DBC = "odrive_cansimple.dbc"
+IMU_DBC = "imu.dbc"
 USAGE: dict[Kind, str] = {
     "scenario": "mecanum-hil run NAME --out DIR",
     "sweep": "mecanum-hil sweep NAME --out DIR",
@@ -56,6 +57,11 @@ def directory() -> Path:
 def dbc_path() -> Path:
     """The project's DBC of ODrive CAN Simple 0.6."""
     return directory() / DBC
+
+
+def imu_dbc_path() -> Path:
+    """The DBC of the body IMU's messages."""
+    return directory() / IMU_DBC
 
 
 def builtins(kind: Kind | None = None) -> list[Builtin]:

@@ -46,6 +46,40 @@ class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+class Imu(Section):
+    """A body IMU on the bus (config/imu.dbc): yaw rate and the specific force in the plane.
+
+    The defaults are a Bosch Sensortec BMI088 (datasheet BST-BMI088-DS001, rev. 1.9: gyroscope
+    noise density 0.014 deg/s/sqrt(Hz), bias instability 2 deg/h, zero-rate offset +-1 deg/s;
+    accelerometer noise density 175 ug/sqrt(Hz), zero-g offset +-20 mg) on a CAN node of its
+    own. The simulated IMU draws its offsets from those; the controller estimates them at rest
+    during start-up and checks the wheels against what is left.
+    """
+
+    rate_hz: Real = _field(100.0, "Message rate [Hz].", ge=1, le=2000)
+    position: Pair = _field(
+        (0.0, 0.0), "The sensor's position from the centre of the wheels, body frame [m]."
+    )
+    yaw: Real = _field(0.0, "The sensor's x axis from the body's, counter-clockwise [rad].")
+    gyro_noise_density: Real = _field(
+        2.44e-4, "Yaw rate noise density [rad/s/sqrt(Hz)] (0.014 deg/s/sqrt(Hz)).", ge=0, le=1
+    )
+    gyro_offset: Real = _field(
+        0.0175, "Largest zero-rate offset the simulated sensor draws [rad/s] (1 deg/s).", ge=0, le=1
+    )
+    gyro_instability: Real = _field(
+        9.7e-6, "Bias instability [rad/s] (2 deg/h): the offset's random walk per sqrt(s).",
+        ge=0, le=1,
+    )  # fmt: skip
+    accel_noise_density: Real = _field(
+        1.72e-3, "Specific force noise density [m/s^2/sqrt(Hz)] (175 ug/sqrt(Hz)).", ge=0, le=1
+    )
+    accel_offset: Real = _field(
+        0.196, "Largest zero-g offset the simulated sensor draws [m/s^2] (20 mg).", ge=0, le=10
+    )
+    seed: StrictInt = _field(0, "Seed of the simulated sensor's offsets and noise.", ge=0)
+
+
 class Robot(Section):
     """The vehicle's geometry, limits and drive wiring."""
 
@@ -64,6 +98,9 @@ class Robot(Section):
     )
     node_ids: dict[Literal["fl", "fr", "rr", "rl"], StrictInt] = _field(
         {"fl": 0, "fr": 1, "rr": 2, "rl": 3}, "CAN node ID of each wheel's drive (0..63)."
+    )
+    imu: Imu | None = _field(
+        None, "The robot's body IMU on the bus (config/imu.dbc); absent: the robot has none."
     )
 
     @field_validator("directions", "node_ids")
@@ -305,6 +342,23 @@ class ControllerSettings(Section):
         "steadily, slip comes in bursts.",
         gt=0,
         le=3600,
+    )
+    imu_heading_limit: Real | None = _field(
+        0.01,
+        "With robot.imu: the heading the wheels and the gyroscope may disagree by within 0.5 s "
+        "before the robot is stopped [rad]; null: not checked.",
+        gt=0,
+        le=10,
+    )
+    imu_slip_limit: Real | None = _field(
+        0.05,
+        "With robot.imu: how far the body's velocity (the accelerometer's) may depart from the "
+        "wheels' twist before the robot is stopped [m/s]; null: not checked.",
+        gt=0,
+        le=10,
+    )
+    imu_on_fault: Literal["stop", "warn"] = _field(
+        "stop", "What a disagreement between the IMU and the wheels does: stop the robot, or warn."
     )
     watch_periods: StrictInt = _field(
         25, "Periods in a row of departure that stop the robot (the wheel watch).", ge=1, le=10000

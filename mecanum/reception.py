@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Protocol
 
 import can
@@ -19,12 +19,18 @@ class ReceiveTally(Protocol):
     bad_frames: Counter[str]
 
 
-def pending_frames(bus: can.BusABC, codec: Codec, tally: ReceiveTally) -> Iterator[Frame]:
+def pending_frames(
+    bus: can.BusABC,
+    codec: Codec,
+    tally: ReceiveTally,
+    other: Callable[[can.Message], bool] | None = None,
+) -> Iterator[Frame]:
     """The frames waiting on ``bus``, decoded; a malformed one is counted by kind and skipped.
 
     A receive without waiting that returns None ends them: ``bus`` must then have nothing its
     filters pass waiting (python-can's virtual bus returns None at a frame they reject:
-    deploy.bus.buses.FilteredVirtualBus looks past it)."""
+    deploy.bus.buses.FilteredVirtualBus looks past it). ``other`` is offered each 29-bit frame
+    first: True when it took it."""
     recv, decode, bad_frames = bus.recv, codec.decode, tally.bad_frames
     while True:
         try:
@@ -34,6 +40,8 @@ def pending_frames(bus: can.BusABC, codec: Codec, tally: ReceiveTally) -> Iterat
         if message is None:
             return
         tally.frames_rx += 1
+        if other is not None and message.is_extended_id and other(message):
+            continue  # another device's message the node reads (the body IMU's)
         try:
             frame = decode(message)
         except ProtocolError as exc:

@@ -12,6 +12,7 @@ from mecanum import config, sweep
 SECTIONS = (
     ("", config.Scenario),
     ("robot", config.Robot),
+    ("robot.imu", config.Imu),
     ("initial_state", config.InitialState),
     ("trajectory", config.Trajectory),
     ("trajectory.position (type: circle)", config.CirclePath),

@@ -1,0 +1,260 @@
+"""The body IMU as the encoders' witness: the wheels' motion checked against the body's.
+
+Encoders measure wheels, never the body: a slip all four wheels share, a wrong wheel radius or
+gear ratio, a motor turning the other way from ``robot.directions`` move the robot otherwise
+than the wheels' twist says, and only a sensor on the body sees it. Each period:
+
+- **the yaw rate**: the wheels' (their forward kinematics) against the gyroscope's, less the
+  offset estimated at rest during start-up; their difference's integral over ``WINDOW`` is a
+  heading the two disagree by, beyond ``controller.imu_heading_limit`` a fault;
+- **the velocity**: the specific force, turned into the body frame, integrated into the body's
+  velocity (v' = a + w (v2, -v1)) and drawn toward the wheels' with a time constant TAU (the
+  accelerometer's offset then costs offset x TAU); beyond ``controller.imu_slip_limit`` of
+  difference the wheels and the body do not move alike: a shared slip.
+
+Where it fires, the likely cause is named from what the window shows: one wheel's reversal
+that would explain the gyroscope, or a constant ratio between the wheels' turn and the body's
+(a wrong ``robot.wheel_radius`` or ``robot.gear_ratio``), or else a slip of the wheels together.
+
+Pure: no bus, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from mecanum import config
+from mecanum.imu import ImuSample
+from mecanum.kinematics import WHEELS, Geometry, forward
+
+WINDOW = 0.5
+"""The time the heading disagreement counts over [s]."""
+TAU = 1.0
+"""How fast the IMU's velocity is drawn toward the wheels' [s]."""
+STALE = 0.1
+"""An IMU sample older than this is not used [s]."""
+TRACK = 10.0
+"""The time constant the offsets are tracked with while running [s]: slow beside a fault's
+half second, quick beside the bias instability's drift."""
+LAG = 0.03
+"""How far apart in time the encoders' speeds and the gyroscope's mean may see the same motion
+[s]: the drives' velocity estimate and the sensor's output interval, with a margin."""
+
+
+@dataclass
+class ImuView:
+    """What the controller last heard from the IMU."""
+
+    sample: ImuSample | None = None
+    at: float | None = None
+    """Host time of the last sample [s]."""
+    received: int = 0
+    lost: int = 0
+    """Samples the counter says were lost."""
+    faulty: int = 0
+    """Samples with a status other than 0."""
+
+    def receive(self, sample: ImuSample, t: float) -> None:
+        if self.sample is not None:
+            self.lost += (sample.counter - self.sample.counter - 1) % 256
+        if sample.status != 0:
+            self.faulty += 1
+            return
+        self.sample, self.at = sample, t
+        self.received += 1
+
+
+@dataclass
+class _Rest:
+    """Sums of the samples taken at rest (the offsets' estimate)."""
+
+    count: int = 0
+    gyro: float = 0.0
+    accel: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    first: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """(t [s], v1, v2 [m/s]) of the first sample at rest."""
+    last: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class Witness:
+    """The checks of the wheels against the IMU; ``check`` each running period."""
+
+    def __init__(self, scenario: config.Scenario, geometry: Geometry) -> None:
+        imu = scenario.robot.imu
+        assert imu is not None
+        self.imu = imu
+        self.geometry = geometry
+        self.period = scenario.period
+        settings = scenario.controller
+        self.heading_limit = settings.imu_heading_limit
+        self.slip_limit = settings.imu_slip_limit
+        self.view = ImuView()
+        self._rest = _Rest()
+        self.gyro_offset = 0.0
+        self.accel_offset = (0.0, 0.0)
+        self.calibrated = False
+        size = max(1, round(WINDOW / self.period))
+        self._window: deque[tuple[float, float, tuple[float, ...]]] = deque(maxlen=size)
+        """(the wheels' yaw rate, the gyroscope's [rad/s], the wheel speeds) per period."""
+        self._velocity: tuple[float, float] | None = None
+        self._started: float | None = None
+        """When the first running period checked [s]."""
+        self.heading = 0.0
+        """The heading the gyroscope integrates from the first running period [rad]."""
+        self.worst_heading = 0.0
+        self.worst_velocity = 0.0
+
+    # -- start-up ---------------------------------------------------------------------------
+    def at_rest(self, t: float, speeds: tuple[float, float, float, float]) -> None:
+        """The wheels (almost) rest at t [s], at ``speeds`` [rad/s]: what the sample measures
+        beyond what the wheels turn the robot by is the gyroscope's offset, and its specific
+        force beyond the wheels' change of velocity the accelerometer's."""
+        sample = self._fresh(t)
+        if sample is None:
+            return
+        v1, v2, w = forward(self.geometry, *speeds)
+        rest = self._rest
+        if rest.count == 0:
+            rest.first = (t, v1, v2)
+        rest.count += 1
+        rest.gyro += sample.yaw_rate - w
+        rest.accel[0] += sample.accel_x
+        rest.accel[1] += sample.accel_y
+        rest.last = (t, v1, v2)
+
+    def start(self) -> None:
+        """The run starts: the offsets are what the samples at rest averaged."""
+        rest = self._rest
+        if rest.count:
+            self.gyro_offset = rest.gyro / rest.count
+            span = rest.last[0] - rest.first[0]
+            a1 = (rest.last[1] - rest.first[1]) / span if span > 0.0 else 0.0
+            a2 = (rest.last[2] - rest.first[2]) / span if span > 0.0 else 0.0
+            self.accel_offset = (rest.accel[0] / rest.count - a1, rest.accel[1] / rest.count - a2)
+            self.calibrated = True
+
+    # -- running -----------------------------------------------------------------------------
+    def check(self, t: float, speeds: tuple[float, float, float, float]) -> str | None:
+        """The wheels' speeds [rad/s] against the IMU at t [s]: why they disagree, or None."""
+        sample = self._fresh(t)
+        if sample is None:
+            return None
+        h = self.period
+        v1, v2, w_wheels = forward(self.geometry, *speeds)
+        gyro = sample.yaw_rate - self.gyro_offset
+        if self._started is None:
+            self._started = t
+        # the offsets tracked on: what the sensor keeps saying beyond the wheels, slowly
+        self.gyro_offset += (gyro - w_wheels) * h / TRACK
+        self.heading += gyro * h
+        window = self._window
+        window.append((w_wheels, gyro, speeds))
+        # The encoders' speed and the gyroscope's mean lag the motion differently: a change of
+        # the yaw rate within the window shows as a disagreement of up to LAG times it.
+        drift = sum(a - b for a, b, _ in window) * h
+        unknown = self._unknown(t)
+        slack = LAG * abs(window[-1][1] - window[0][1]) + unknown * self.imu.gyro_offset * WINDOW
+        drift = math.copysign(max(0.0, abs(drift) - slack), drift)
+        self.worst_heading = max(self.worst_heading, abs(drift))
+        if self._velocity is None:
+            self._velocity = (v1, v2)
+        ax, ay = self._body_force(sample, gyro)
+        e1, e2 = self._velocity
+        e1 += h * (ax + gyro * e2 + (v1 - e1) / TAU)
+        e2 += h * (ay - gyro * e1 + (v2 - e2) / TAU)
+        self._velocity = (e1, e2)
+        o1, o2 = self.accel_offset
+        self.accel_offset = (o1 + (e1 - v1) / TAU * h / TRACK, o2 + (e2 - v2) / TAU * h / TRACK)
+        # likewise an acceleration shows as up to LAG times it between the two velocities
+        slack = LAG * math.hypot(ax, ay) + unknown * self.imu.accel_offset * TAU
+        apart = max(0.0, math.hypot(e1 - v1, e2 - v2) - slack)
+        self.worst_velocity = max(self.worst_velocity, apart)
+        if (
+            self.heading_limit is not None
+            and abs(drift) > self.heading_limit
+            and len(window) == window.maxlen
+        ):
+            return self._heading_reason()
+        if self.slip_limit is not None and apart > self.slip_limit:
+            return (
+                f"the IMU and the wheels disagree: the body moves {1000 * apart:.0f} mm/s apart "
+                f"from the wheels' twist (controller.imu_slip_limit {1000 * self.slip_limit:g} "
+                "mm/s): the wheels slip together (a low-friction patch, a push), or a wrong "
+                "robot.wheel_radius"
+            )
+        return None
+
+    def _unknown(self, t: float) -> float:
+        """The share of the sensor's largest offsets still unknown at t [s]: none once
+        calibrated at rest; else what the tracking has not yet taken out."""
+        if self.calibrated or self._started is None:
+            return 0.0
+        return math.exp(-(t - self._started) / TRACK)
+
+    def _body_force(self, sample: ImuSample, gyro: float) -> tuple[float, float]:
+        """The specific force at the centre of the wheels, body frame, offsets removed."""
+        fx = sample.accel_x - self.accel_offset[0]
+        fy = sample.accel_y - self.accel_offset[1]
+        c, s = math.cos(self.imu.yaw), math.sin(self.imu.yaw)
+        bx, by = c * fx - s * fy, s * fx + c * fy
+        px, py = self.imu.position
+        return bx + gyro * gyro * px, by + gyro * gyro * py
+
+    def _heading_reason(self) -> str:
+        window = self._window
+        h = self.period
+        wheels = sum(a for a, _, _ in window) * h
+        body = sum(b for _, b, _ in window) * h
+        head = (
+            f"the IMU and the wheels disagree: the wheels turned the robot {wheels:.3f} rad in "
+            f"{WINDOW:g} s, the gyroscope {body:.3f} rad (controller.imu_heading_limit "
+            f"{self.heading_limit:g} rad)"
+        )
+        flip = self._reversed_wheel()
+        if flip is not None:
+            return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
+        if body * wheels > 0.0:
+            return (
+                f"{head}: the wheels' turn is {wheels / body:.2f} times the body's (a wrong "
+                "robot.wheel_radius or robot.gear_ratio?)"
+            )
+        return f"{head}: the wheels slip"
+
+    def _reversed_wheel(self) -> str | None:
+        """The wheel whose reversal explains the gyroscope over the window, or None."""
+        h = self.period
+        body = sum(b for _, b, _ in self._window) * h
+        best, best_error = None, abs(sum(a for a, _, _ in self._window) * h - body)
+        for i, wheel in enumerate(WHEELS):
+            turned = 0.0
+            for _, _, speeds in self._window:
+                flipped = list(speeds)
+                flipped[i] = -flipped[i]
+                turned += forward(self.geometry, *flipped)[2] * h
+            error = abs(turned - body)
+            if error < 0.3 * best_error:
+                best, best_error = wheel.key, error
+        return best
+
+    def _fresh(self, t: float) -> ImuSample | None:
+        view = self.view
+        if view.sample is None or view.at is None or t - view.at > STALE:
+            return None
+        return view.sample
+
+    def figures(self) -> dict[str, Any]:
+        view = self.view
+        return {
+            "received": view.received,
+            "lost": view.lost,
+            "faulty": view.faulty,
+            "calibrated": self.calibrated,
+            "gyro_offset": self.gyro_offset,
+            "accel_offset": list(self.accel_offset),
+            "heading_disagreement": self.worst_heading,
+            "velocity_disagreement": self.worst_velocity,
+            "heading": self.heading,
+        }

@@ -1,0 +1,141 @@
+"""The body IMU on the bus (config/imu.dbc, mecanum/imu.py, firmware_sim/imu.py) and the
+wheels checked against it (controller/witness.py)."""
+
+from __future__ import annotations
+
+import math
+import statistics
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deploy.record.columns import HIL_COLUMNS
+from deploy.runs.lockstep import InProcessRun
+from firmware_sim.imu import SimulatedImu
+from mecanum import config
+from mecanum.errors import ProtocolError
+from mecanum.imu import ImuCodec, ImuSample
+from mecanum.protocol import MAX_NODE, make_id
+from tests.conftest import CONFIG
+from tests.test_starts import CASES, merge
+
+CODEC = ImuCodec()
+COLUMN = {name: i for i, name in enumerate(HIL_COLUMNS)}
+
+
+def test_the_imus_id_is_29_bit_and_no_drive_can_produce_it():
+    assert CODEC.can_id == 0x18210001 and CODEC.message.is_extended_frame
+    ids = {make_id(node, command) for node in range(MAX_NODE + 1) for command in range(32)}
+    assert max(ids) < 0x800  # every CAN Simple ID is 11-bit: a standard frame
+    assert CODEC.encode(ImuSample(0, 0, 0, 0, 0, 0.0)).is_extended_id
+
+
+def test_a_golden_frame():
+    frame = CODEC.encode(ImuSample(0.1, -1.0, 2.0, 3, 0, 0.0))
+    assert bytes(frame.data) == bytes.fromhex("900118fcd0070300")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-8.19, 8.19), st.floats(-32.7, 32.7), st.floats(-32.7, 32.7),
+    st.integers(0, 255), st.integers(0, 255),
+)  # fmt: skip
+def test_encode_decode_round_trip_to_the_resolution(rate, ax, ay, counter, status):
+    back = CODEC.decode(CODEC.encode(ImuSample(rate, ax, ay, counter, status, 1.0)))
+    assert back.yaw_rate == pytest.approx(rate, abs=0.000125 + 1e-12)
+    assert (back.accel_x, back.accel_y) == pytest.approx((ax, ay), abs=0.0005 + 1e-12)
+    assert (back.counter, back.status) == (counter, status)
+
+
+def test_a_malformed_imu_frame_is_refused():
+    good = CODEC.encode(ImuSample(0.0, 0.0, 0.0, 0, 0, 0.0))
+    short = can.Message(arbitration_id=CODEC.can_id, is_extended_id=True, data=good.data[:6])
+    with pytest.raises(ProtocolError) as raised:
+        CODEC.decode(short)
+    assert raised.value.kind == "wrong_length"
+    with pytest.raises(ProtocolError):
+        CODEC.decode(can.Message(arbitration_id=0x10, is_extended_id=False, data=good.data))
+
+
+def sensor(**settings_):
+    sent: list[can.Message] = []
+    return SimulatedImu(config.Imu(**settings_), (0.0, 0.0, 0.0), sent.append), sent
+
+
+def test_the_simulated_sensors_noise_is_its_datasheets_density_over_its_band():
+    imu, sent = sensor(seed=4)
+    for k in range(1, 40_001):  # 80 s at rest, 2 ms steps
+        imu.step(k * 0.002, (0.0, 0.0, 0.0))
+    samples = [CODEC.decode(m) for m in sent]
+    rates = [s.yaw_rate for s in samples]
+    band = math.sqrt(imu.settings.rate_hz / 2.0)
+    assert statistics.stdev(rates) == pytest.approx(2.44e-4 * band, rel=0.1)
+    assert statistics.mean(rates) == pytest.approx(imu.gyro_bias, abs=5e-4)
+    assert abs(imu.gyro_bias) <= imu.settings.gyro_offset + 0.01
+    forces = [s.accel_x for s in samples]
+    assert statistics.stdev(forces) == pytest.approx(1.72e-3 * band, rel=0.15)
+
+
+def test_on_a_circle_the_specific_force_is_the_centripetal_acceleration():
+    """At speed v on radius R, heading along the path: v^2 / R toward the centre, the body's
+    left (+y); a sensor turned by 90 degrees reads it on its -x axis."""
+    quiet = {"gyro_noise_density": 0.0, "accel_noise_density": 0.0, "gyro_offset": 0.0,
+             "accel_offset": 0.0, "gyro_instability": 0.0}  # fmt: skip
+    radius, speed = 4.0, 1.2
+    for yaw, want in ((0.0, (0.0, speed**2 / radius)), (math.pi / 2, (speed**2 / radius, 0.0))):
+        imu, sent = sensor(yaw=yaw, **quiet)
+        for k in range(1, 2001):
+            t = k * 0.002
+            phi = speed / radius * t
+            imu.step(t, (radius * math.sin(phi), radius - radius * math.cos(phi), phi))
+        last = CODEC.decode(sent[-1])
+        assert last.yaw_rate == pytest.approx(speed / radius, rel=1e-6)
+        assert (last.accel_x, last.accel_y) == pytest.approx(want, abs=2e-3)
+
+
+def shipped(name, model, seed, noise):
+    data = config.load(CONFIG / f"{name}.yaml").model_dump(mode="json")
+    data["robot"]["imu"] = {"seed": seed}
+    data["plant"]["model"] = model
+    if data.get("noise"):
+        data["noise"]["seed"] = seed
+    scenario = config.shortened(config.validate(data), 10.0)
+    return InProcessRun(scenario, None, noise=noise, operator=False).run()
+
+
+@pytest.mark.parametrize("name", ["circle", "line"])
+def test_no_false_alarm_on_the_shipped_scenarios_with_their_noise(name):
+    for seed in range(6):
+        summary = shipped(name, "dynamic", seed, noise=True)
+        assert summary["ended_by"] == "completed", (seed, summary["stop_reason"])
+        imu = summary["imu"]
+        assert imu["calibrated"] and imu["received"] > 1000 and imu["lost"] == 0
+        assert imu["heading_disagreement"] < 0.5 * 0.01
+
+
+def test_no_false_alarm_on_the_kinematic_plant():
+    for seed in range(3):
+        summary = shipped("circle", "kinematic", seed, noise=False)
+        assert summary["ended_by"] == "completed", (seed, summary["stop_reason"])
+
+
+def test_a_slip_the_wheels_share_is_named_within_half_a_second():
+    """The paper's law without its limits, from a start off the path: the rollers slip."""
+    for seed in range(10):
+        data = merge(
+            CASES["at rest"], limits={"enabled": False}, duration=6.0, settle_time=2.0,
+            sigma={"initial": 0, "switches": []},
+        )  # fmt: skip
+        data["robot"] = {**data["robot"], "imu": {"seed": seed}}
+        data["controller"] = {"slip_limit": None}  # the encoders' own guard off
+        run = InProcessRun(config.validate(data), None, noise=False, operator=False)
+        summary = run.run()
+        rows = np.array(run.rows)
+        slip = np.max(np.abs(rows[:, COLUMN["slip_fl"] : COLUMN["slip_rl"] + 1]), axis=1)
+        first = rows[np.argmax(slip > 0.01), COLUMN["t"]]
+        assert "the IMU and the wheels disagree" in summary["stop_reason"]
+        assert rows[-1, COLUMN["t"]] - first <= 0.5
+        assert summary["all_idle"] is True
