@@ -149,7 +149,9 @@ class ControllerNode:
             assert self.bank.imu is not None
             self.witness.view = self.bank.imu
         self.warnings: list[str] = []
-        """What the checks that warn (rather than stop) said, once each."""
+        """What the checks that warn (rather than stop) said first."""
+        self.warned_periods = 0
+        """Periods a check that warns found a fault."""
         self.limited_reason: str | None = None
         """Why a run that reached its end could not follow (ended_by 'limited'), or None."""
 
@@ -297,7 +299,8 @@ class ControllerNode:
         tau, h = self.tau, self.period
         requested = self.schedule(tau) if override is None else override
         (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
-        px, py, theta = self.odometry.update(self.bank.wheel_angles())
+        turn = None if self.witness is None else self.witness.turn()
+        px, py, theta = self.odometry.update(self.bank.wheel_angles(), turn)
         measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
         v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
         if self.running_steps == 0 or self._held is None:
@@ -404,8 +407,8 @@ class ControllerNode:
             raise SafetyError(reason)
         if not self.warnings:
             log.warning("%s", reason)
-        if reason not in self.warnings:
             self.warnings.append(reason)
+        self.warned_periods += 1
 
     def _track_coasting(self) -> None:
         """The odometry from the drives' first encoder readings on: a robot that starts moving

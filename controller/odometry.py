@@ -1,11 +1,14 @@
-"""Pose from the wheels' encoder positions: forward kinematics of the angle increments.
+"""Pose from the wheels' encoder positions: forward kinematics of the angle increments (as
+mecanum.kinematics.advance_pose moves the plant), the heading from a gyroscope where it says.
 
 Position increments (not velocities) are integrated, so a lost encoder frame loses no distance.
 """
 
 from __future__ import annotations
 
-from mecanum.kinematics import Geometry, advance_pose
+import math
+
+from mecanum.kinematics import Geometry, forward
 
 
 class Odometry:
@@ -16,19 +19,28 @@ class Odometry:
         self.x, self.y, self.theta = pose
         self._last: tuple[float, float, float, float] | None = None
 
-    def update(self, angles: tuple[float, float, float, float]) -> tuple[float, float, float]:
-        """Advance by the increments of the wheel angles (FL, FR, RR, RL) [rad] since last call."""
+    def update(
+        self, angles: tuple[float, float, float, float], turn: float | None = None
+    ) -> tuple[float, float, float]:
+        """Advance by the increments of the wheel angles (FL, FR, RR, RL) [rad] since last call;
+        ``turn`` [rad], where given, is the heading's increment instead of the wheels' (a gyroscope
+        while the wheels slip)."""
         last, self._last = self._last, angles
         if last is None:
             return self.pose
-        self.x, self.y, self.theta = advance_pose(
+        dx, dy, dtheta = forward(
             self.geometry,
-            (self.x, self.y, self.theta),
             angles[0] - last[0],
             angles[1] - last[1],
             angles[2] - last[2],
             angles[3] - last[3],
         )
+        if turn is not None:
+            dtheta = turn
+        heading = self.theta + 0.5 * dtheta
+        c, s = math.cos(heading), math.sin(heading)
+        self.x, self.y = self.x + dx * c - dy * s, self.y + dx * s + dy * c
+        self.theta += dtheta
         return self.pose
 
     @property

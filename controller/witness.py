@@ -12,6 +12,9 @@ than the wheels' twist says, and only a sensor on the body sees it. Each period:
   accelerometer's offset then costs offset x TAU); beyond ``controller.imu_slip_limit`` of
   difference the wheels and the body do not move alike: a shared slip.
 
+While the heading they disagree by is beyond half its limit the odometry takes its heading from
+the gyroscope (``turn``): its drift is then the offset's left times that time.
+
 Where it fires, the likely cause is named from what the window shows: one wheel's reversal
 that would explain the gyroscope, or a constant ratio between the wheels' turn and the body's
 (a wrong ``robot.wheel_radius`` or ``robot.gear_ratio``), or else a slip of the wheels together.
@@ -36,6 +39,12 @@ TAU = 1.0
 """How fast the IMU's velocity is drawn toward the wheels' [s]."""
 STALE = 0.1
 """An IMU sample older than this is not used [s]."""
+FUSE = 0.01
+"""The heading disagreement [rad] of which half makes the odometry take the gyroscope's
+heading, where ``controller.imu_heading_limit`` is null."""
+RATIO = (0.8, 1.25)
+"""A ratio of the wheels' turn to the body's outside it is named a wrong radius or gear; inside
+it the wheels slip."""
 TRACK = 10.0
 """The time constant the offsets are tracked with while running [s]: slow beside a fault's
 half second, quick beside the bias instability's drift."""
@@ -100,6 +109,11 @@ class Witness:
         self._window: deque[tuple[float, float, tuple[float, ...]]] = deque(maxlen=size)
         """(the wheels' yaw rate, the gyroscope's [rad/s], the wheel speeds) per period."""
         self._velocity: tuple[float, float] | None = None
+        self._gyro = 0.0
+        self.slipping = False
+        """Whether the last period's wheels turned otherwise than the gyroscope."""
+        self.gyro_periods = 0
+        """Periods the odometry took its heading from the gyroscope."""
         self._started: float | None = None
         """When the first running period checked [s]."""
         self.heading = 0.0
@@ -145,6 +159,7 @@ class Witness:
         h = self.period
         v1, v2, w_wheels = forward(self.geometry, *speeds)
         gyro = sample.yaw_rate - self.gyro_offset
+        self._gyro = gyro
         if self._started is None:
             self._started = t
         # the offsets tracked on: what the sensor keeps saying beyond the wheels, slowly
@@ -159,6 +174,10 @@ class Witness:
         slack = LAG * abs(window[-1][1] - window[0][1]) + unknown * self.imu.gyro_offset * WINDOW
         drift = math.copysign(max(0.0, abs(drift) - slack), drift)
         self.worst_heading = max(self.worst_heading, abs(drift))
+        # the wheels slip where the heading they disagree by is beyond half its limit: the
+        # odometry then takes its heading from the gyroscope
+        self.slipping = abs(drift) > 0.5 * (self.heading_limit or FUSE)
+        self.gyro_periods += self.slipping
         if self._velocity is None:
             self._velocity = (v1, v2)
         ax, ay = self._body_force(sample, gyro)
@@ -186,6 +205,11 @@ class Witness:
                 "robot.wheel_radius"
             )
         return None
+
+    def turn(self) -> float | None:
+        """The heading's increment over a period from the gyroscope [rad] while the wheels
+        slip (the odometry takes it instead of theirs), else None."""
+        return self._gyro * self.period if self.slipping else None
 
     def _unknown(self, t: float) -> float:
         """The share of the sensor's largest offsets still unknown at t [s]: none once
@@ -216,7 +240,7 @@ class Witness:
         flip = self._reversed_wheel()
         if flip is not None:
             return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
-        if body * wheels > 0.0:
+        if body * wheels > 0.0 and not RATIO[0] < wheels / body < RATIO[1]:
             return (
                 f"{head}: the wheels' turn is {wheels / body:.2f} times the body's (a wrong "
                 "robot.wheel_radius or robot.gear_ratio?)"
@@ -257,4 +281,5 @@ class Witness:
             "heading_disagreement": self.worst_heading,
             "velocity_disagreement": self.worst_velocity,
             "heading": self.heading,
+            "gyro_heading_periods": self.gyro_periods,
         }

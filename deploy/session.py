@@ -212,7 +212,8 @@ class RunSession:
 
 CONTROLLER_SUMMARY_KEYS = (
     "clipped_commands", "shaped_commands", "limited_commands", "limited_share", "min_scale",
-    "join", "join_end", "rms_after_join", "limited", "imu", "warnings", "send_retries",
+    "join", "join_end", "rms_after_join", "limited", "imu", "warnings", "warned_periods",
+    "send_retries",
     "foreign_frames",
     "energy_measured",
     "stop_reason", "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch",
@@ -242,6 +243,7 @@ def controller_figures(
         "limited": node.limited_reason,
         "imu": None if node.witness is None else node.witness.figures(),
         "warnings": list(node.warnings),
+        "warned_periods": node.warned_periods,
         **node.following.figures(),
         "send_retries": counters.send_retries,
         "bad_frames": dict(counters.bad_frames),
