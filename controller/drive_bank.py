@@ -320,18 +320,27 @@ class DriveBank:
 
     def send_zero(self, nodes: Iterable[int], t: float) -> None:
         """Zero velocity to each of ``nodes``; a refused send is logged, the others still go."""
-        self._send_each(nodes, Command.SET_INPUT_VEL, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0})
+        self.send_each(nodes, Command.SET_INPUT_VEL, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0})
         self.last_command_at = t
 
     def send_idle(self, nodes: Iterable[int], t: float) -> None:
         """Set_Axis_State IDLE to each of ``nodes``, the same way."""
         idle = {"Axis_Requested_State": int(AxisState.IDLE)}
-        self._send_each(nodes, Command.SET_AXIS_STATE, idle)
+        self.send_each(nodes, Command.SET_AXIS_STATE, idle)
         self.last_command_at = t
 
-    def _send_each(
+    def send_wheels_each(self, wheels: Sequence[float], t: float) -> None:
+        """Set_Input_Vel of each wheel's speed [rad/s], in wheel order, the stop's way: a
+        refused send is logged, the others still go."""
+        for (node, to_motor), speed in zip(self.targets, wheels, strict=True):
+            signals = {"Input_Vel": speed * to_motor, "Input_Torque_FF": 0.0}
+            self.send_each((node,), Command.SET_INPUT_VEL, signals)
+        self.last_command_at = t
+
+    def send_each(
         self, nodes: Iterable[int], command: Command, signals: Mapping[str, float]
     ) -> None:
+        """``command`` to each of ``nodes``; a refused send is logged, the others still go."""
         for node in nodes:
             try:
                 self.send(self.codec.encode(command, node, signals))

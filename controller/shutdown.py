@@ -5,14 +5,23 @@ under ``controller.rest_speed`` (at most ``controller.brake_timeout``: an IDLE O
 wheel turn free, and a robot with mass would roll on), then IDLE; the heartbeats that report
 IDLE after that confirm each drive, and both frames go again every STOP_RESEND to a drive that
 has not (at most ``controller.stop_timeout`` from the IDLE).
+
+A stop begun with drives that disarmed themselves while the robot still moves brakes first
+(controller/brake.py): the drives whose watchdog alone expired are armed again and every wheel
+slows the measured twist to zero within the robot's limits. Whatever the stop did, its end says
+the robot's last measured speed (``speed_at_end`` [m/s]) and whether it was left rolling (a
+wheel still over ``controller.rest_speed``), and why.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
+from controller.brake import Brake, BrakePlan, moving, plan
 from controller.drive_bank import DriveBank
+from mecanum.kinematics import forward
 from mecanum.protocol import AxisState
 
 log = logging.getLogger(__name__)
@@ -23,7 +32,7 @@ COMPLETED = "completed"
 """How a run that reached the scenario's duration ended."""
 SHUTDOWN_KEYS = (
     "ended_by", "stop_commanded_at", "idle_commanded_at", "idle_confirmed", "all_idle",
-    "idle_latency",
+    "idle_latency", "speed_at_end", "left_rolling", "rolling_reason", "brake",
 )  # fmt: skip
 """The summary keys of :meth:`Shutdown.figures`."""
 _IDLE = AxisState.IDLE
@@ -47,6 +56,16 @@ class Shutdown:
         """Node ID -> time of the first heartbeat after IDLE was sent that reported IDLE [s]."""
         self.done = False
         self._sent_at = 0.0
+        self.braking: BrakePlan | None = None
+        """The brake's plan, when the stop began with disarmed drives and a moving robot."""
+        self.brake: Brake | None = None
+        """The brake under way or done, when drives were armed again for it."""
+        self._zero_from = 0.0
+        """When zero velocity began to be held: the stop's start, or the brake's end [s]."""
+        self.speed_at_end: float | None = None
+        """The robot's last measured speed when the stop ended [m/s]."""
+        self.rolling_reason: str | None = None
+        """'the robot was left rolling at ... m/s: why', or None when every wheel rested."""
 
     @property
     def begun(self) -> bool:
@@ -63,13 +82,17 @@ class Shutdown:
                 log.info("safety stop at t=%.3f: %s", t, reason)
             self.stop_reason = reason
         self.ended_by = reason or COMPLETED
-        self.stop_time = t
+        self.stop_time = self._zero_from = t
         if not self.bank.commanded:
             # Nothing was armed by this host: a stop would only disturb drives that another
             # host (or nobody) commands.
-            self.done = True
+            self._finish()
             return True
-        self.bank.send_zero(self.bank.drives, t)
+        self.braking = plan(self.bank, t)
+        if self.braking is not None and self.braking.rearm:
+            self.brake = Brake(self.bank, self.braking, t)
+        else:
+            self.bank.send_zero(self.bank.drives, t)
         return True
 
     def _at_rest(self) -> bool:
@@ -96,7 +119,12 @@ class Shutdown:
         stop_time = self.stop_time
         assert stop_time is not None
         if self.idle_sent_at is None:
-            if t - stop_time < settings.brake_timeout - 1e-9 and not self._at_rest():
+            brake = self.brake
+            if brake is not None and brake.ended_at is None:
+                if not brake.step(t):
+                    return False
+                self._zero_from = t
+            if t - self._zero_from < settings.brake_timeout - 1e-9 and not self._at_rest():
                 bank.send_zero(bank.drives, t)
                 return False
             self.idle_sent_at = self._sent_at = t
@@ -113,7 +141,7 @@ class Shutdown:
             else:
                 waiting.append(node)
         if not waiting or t - self.idle_sent_at >= settings.stop_timeout - 1e-9:
-            self.done = True
+            self._finish()
             # A drive never heard from (a failed start-up names it) cannot have armed.
             known = [n for n in waiting if bank.drives[n].heartbeat_at is not None]
             if known:  # summary.json's idle_confirmed and the command's last line say it too
@@ -125,6 +153,26 @@ class Shutdown:
             bank.send_zero(waiting, t)
             bank.send_idle(waiting, t)
         return False
+
+    def _finish(self) -> None:
+        """The stop is over: the robot's last measured speed, and whether it was left rolling."""
+        self.done = True
+        bank = self.bank
+        vx, vy, _ = forward(bank.scenario.robot.geometry, *bank.wheel_speeds())
+        self.speed_at_end = math.hypot(vx, vy)
+        if not moving(bank):
+            return
+        braking, brake = self.braking, self.brake
+        if brake is not None and brake.failed is not None:
+            why = brake.failed
+        elif braking is not None and braking.refused is not None:
+            why = braking.refused
+        elif any(d.state != AxisState.CLOSED_LOOP_CONTROL for d in bank.drives.values()):
+            why = "drives disarmed, their wheels free"
+        else:
+            why = "wheels still turning when IDLE was sent"
+        self.rolling_reason = f"the robot was left rolling at {self.speed_at_end:.2f} m/s: {why}"
+        log.info("%s", self.rolling_reason)
 
     def figures(self) -> dict[str, Any]:
         """How the run ended, on the wire: which drives reported IDLE after the stop, when."""
@@ -141,4 +189,8 @@ class Shutdown:
             "idle_confirmed": confirmed,
             "all_idle": everyone,
             "idle_latency": latency,
+            "speed_at_end": self.speed_at_end,
+            "left_rolling": self.rolling_reason is not None,
+            "rolling_reason": self.rolling_reason,
+            "brake": self.brake.figures() if self.brake is not None else None,
         }

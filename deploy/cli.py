@@ -226,6 +226,8 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
         print(f"stopped: {summary['stop_reason']}")
     elif summary.get("limited"):
         print(f"warning: {summary['limited']}", file=sys.stderr)
+    if summary.get("rolling_reason"):
+        print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
     print(f"outputs in {path}/: trace.csv summary.json can.log figure.png run.rrd")
 
 
@@ -255,6 +257,8 @@ def _controller(args: argparse.Namespace) -> int:
     )
     idle = summary["idle_confirmed"]
     confirmed = sum(1 for at in idle.values() if at is not None)
+    if summary.get("rolling_reason") and not args.part_of_run:  # else the run says it
+        print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
     if summary["stop_reason"]:
         silent = [wheel for wheel, at in idle.items() if at is None]
         unconfirmed = f"; no IDLE heartbeat from {', '.join(silent)}" if silent else ""

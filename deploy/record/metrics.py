@@ -61,7 +61,7 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "stop_reason", "stop_time", "configuration_retries", "wheel_watch", "encoder_disagreement",
     "encoder_disagreement_window",
     "ended_by", "stop_commanded_at", "idle_commanded_at", "idle_confirmed", "all_idle",
-    "idle_latency", "error",
+    "idle_latency", "speed_at_end", "left_rolling", "rolling_reason", "brake", "error",
     "pids", "operator_refused", "process_died",
 )  # fmt: skip
 """The keys of every HIL run's summary.json, whatever the runner: one that does not apply to a
