@@ -43,6 +43,7 @@ _HEARTBEAT = Command.HEARTBEAT
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
 _SET_INPUT_VEL = Command.SET_INPUT_VEL
 _CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
+_IDLE = AxisState.IDLE
 _POWERS = Command.GET_POWERS
 _BUS_VOLTAGE_CURRENT = Command.GET_BUS_VOLTAGE_CURRENT
 _TXSDO = Command.TXSDO
@@ -92,6 +93,12 @@ class DriveView:
     """When the configuration was last sent to it [s]."""
     confirmed: bool = False
     """Whether its SDO answers since then say it is configured as asked."""
+    idle_requested: bool = False
+    """Whether this host asked it for IDLE since it last armed it."""
+    rebooted_at: float | None = None
+    """When the host saw it had restarted (a brown-out?) [s]; None: never."""
+    reboot_signs: list[str] = field(default_factory=list)
+    """What showed the restart: its heartbeat, its position counted from 0."""
 
 
 @dataclass
@@ -200,7 +207,14 @@ class DriveBank:
             if command is _ENCODER_ESTIMATES:
                 position = signals["Pos_Estimate"]
                 velocity = signals["Vel_Estimate"]
-                if not self._plausible(drive, t, position, velocity):
+                plausible = self._plausible(drive, t, position, velocity)
+                if not plausible and self._restarted(drive, t, position, velocity):
+                    self._rebooted(drive, t, "its position counted again from 0")
+                if drive.rebooted_at is not None:  # counted from 0 now: the speed alone is used
+                    if abs(velocity) <= self.speed_bound:
+                        drive.encoder_at, drive.velocity = t, velocity
+                    continue
+                if not plausible:
                     counters.bad_frames["implausible"] += 1
                     continue
                 if gaps and drive.encoder_at is not None and t > drive.encoder_at:
@@ -216,9 +230,13 @@ class DriveBank:
                 if state not in KNOWN_AXIS_STATES:
                     counters.bad_frames["implausible"] += 1
                     continue
+                errors = int(signals["Axis_Error"])
+                was_armed = drive.state == _CLOSED_LOOP and self.commanded
+                if was_armed and state == _IDLE and not errors and not drive.idle_requested:
+                    self._rebooted(drive, t, "its heartbeat IDLE without an error, not asked to")
                 drive.heartbeat_at = t
                 drive.state = state
-                drive.errors = int(signals["Axis_Error"])
+                drive.errors = errors
                 faulty = bool(drive.errors) or state != _CLOSED_LOOP
                 drive.fault_reports = drive.fault_reports + 1 if faulty else 0
             elif command is _POWERS or command is _BUS_VOLTAGE_CURRENT:
@@ -259,6 +277,26 @@ class DriveBank:
             return True
         elapsed = max(t - drive.encoder_at, self.period)
         return abs(position - drive.position) <= bound * elapsed + self._count
+
+    def _restarted(self, drive: DriveView, t: float, position: float, velocity: float) -> bool:
+        """Whether an implausible encoder estimate is one of a drive counting from 0 again, as
+        0.6 does after a restart: a position within reach of 0 since its last frame, where the
+        last was beyond it."""
+        if drive.encoder_at is None or not -self.speed_bound <= velocity <= self.speed_bound:
+            return False
+        reach = self.speed_bound * max(t - drive.encoder_at, self.period) + self._count
+        return abs(position) <= reach < abs(drive.position)
+
+    def _rebooted(self, drive: DriveView, t: float, sign: str) -> None:
+        if drive.rebooted_at is None:
+            drive.rebooted_at = t
+        if sign not in drive.reboot_signs:
+            drive.reboot_signs.append(sign)
+
+    def reboot_reason(self, node: int) -> str:
+        """The stop's line for a drive seen restarting."""
+        signs = " and ".join(self.drives[node].reboot_signs)
+        return f"drive node {self.label(node)} rebooted (a brown-out?): {signs}"
 
     def _confirmed(self, drive: DriveView) -> bool:
         """Whether every endpoint the run needs read back, since the drive was last configured,
@@ -326,6 +364,9 @@ class DriveBank:
     def send_idle(self, nodes: Iterable[int], t: float) -> None:
         """Set_Axis_State IDLE to each of ``nodes``, the same way."""
         idle = {"Axis_Requested_State": int(AxisState.IDLE)}
+        nodes = list(nodes)
+        for node in nodes:
+            self.drives[node].idle_requested = True
         self.send_each(nodes, Command.SET_AXIS_STATE, idle)
         self.last_command_at = t
 
@@ -375,6 +416,7 @@ class DriveBank:
             view = self.drives[node]
             view.configured_at = t
             view.confirmed = False
+            view.idle_requested = False
             for command, signals in frames:
                 self.send(encode(command, node, signals))
             self.read_back(node, t)

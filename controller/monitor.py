@@ -27,6 +27,9 @@ def fault(bank: DriveBank, t: float) -> str | None:
     settings = bank.scenario.controller
     stale_after = settings.stale_periods * bank.period
     for node, drive in bank.drives.items():
+        if drive.rebooted_at is not None:
+            return bank.reboot_reason(node)
+    for node, drive in bank.drives.items():
         if drive.heartbeat_at is not None and t - drive.heartbeat_at > settings.heartbeat_timeout:
             silence = 1000 * (t - drive.heartbeat_at)
             return f"drive node {bank.label(node)} silent: no heartbeat for {silence:.0f} ms"

@@ -237,6 +237,7 @@ class ControllerNode:
         if self.scenario.controller.encoder_polling and state is not NodeState.STOPPED:
             bank.request(_ENCODER_ESTIMATES, bank.drives, t)
         if state is NodeState.STOPPING:
+            self._name_reboot(t)
             if self.shutdown.step(t):
                 self.state = NodeState.STOPPED
             return None
@@ -421,6 +422,24 @@ class ControllerNode:
         return shifts, offsets
 
     # -- the stop --------------------------------------------------------------------------
+    def _name_reboot(self, t: float) -> None:
+        """A drive seen restarting during a stop names the stop: its silence while it restarted
+        (stale encoder data, no heartbeat) began the stop before it came back."""
+        shutdown, bank = self.shutdown, self.bank
+        first = shutdown.stop_reason
+        if first is None or "rebooted" in first:
+            return
+        for node, drive in bank.drives.items():
+            if drive.rebooted_at is not None:
+                stop_time = shutdown.stop_time or t
+                line = (
+                    f"{bank.reboot_reason(node)} (seen {drive.rebooted_at - stop_time:.2f} s into "
+                    f"the stop for {first})"
+                )
+                log.info("safety stop renamed at t=%.3f: %s", t, line)
+                shutdown.stop_reason = shutdown.ended_by = line
+                return
+
     def safe_stop(
         self, reason: str | None, t: float, announce: bool = True
     ) -> tuple[float, ...] | None:

@@ -104,6 +104,11 @@ class FirmwareNode:
         """Drives without power: they neither send nor handle frames (fault injection)."""
         self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
         self._cyclic_every = math.gcd(*self.cyclic_every.values()) if self.cyclic_every else 0
+        reboot = scenario.faults.reboot if scenario.faults is not None else None
+        self.reboot_at: tuple[int, int] | None = (
+            None if reboot is None else (max(1, math.ceil(reboot.at / self.dt - 1e-9)), reboot.node)
+        )
+        """(tick, node) of the drive restarting on its own (``faults.reboot``), until it has."""
 
     def silence(self, node: int | None = None) -> None:
         """Cut one drive (or all of them, ``node=None``) off the bus."""
@@ -226,6 +231,9 @@ class FirmwareNode:
             now = self.ticks * dt
             if noise is not None:
                 plant.disturb(noise, now)
+            if self.reboot_at is not None and self.ticks >= self.reboot_at[0]:
+                self.axes[self.reboot_at[1]].reboot(now, self.reboot_time)  # a brown-out
+                self.reboot_at = None
             laws = [axis.law(now, dt) for axis in axes]
             plant.step(laws, dt)
             for i, axis in enumerate(axes):

@@ -652,6 +652,16 @@ class Burst(Section):
         return self
 
 
+class Reboot(Section):
+    """One drive restarting at a time, as after a brown-out (its supply dipped): off the bus for
+    ``drive.reboot_time``, then IDLE, errors cleared, its position counted again from 0."""
+
+    node: StrictInt = _field(
+        description="The drive's node ID (one of robot.node_ids).", ge=0, le=63
+    )
+    at: Real = _field(description="When it restarts [s].", ge=0)
+
+
 class Faults(Section):
     """Fault injection on the bus and on the nodes; times [s] on the run clock (with start-up)."""
 
@@ -684,6 +694,7 @@ class Faults(Section):
         "act only before this time [s]; absent: the whole run.",
         ge=0,
     )
+    reboot: Reboot | None = _field(None, "One drive restarting at a time (a brown-out).")
 
 
 class Scenario(Section):
@@ -719,6 +730,15 @@ class Scenario(Section):
                 raise ValueError(
                     f"sigma.switches: switch at {time} s is after duration {self.duration}"
                 )
+        return self
+
+    @model_validator(mode="after")
+    def _reboot_of_a_drive(self) -> Scenario:
+        reboot = self.faults.reboot if self.faults is not None else None
+        if reboot is not None and reboot.node not in self.robot.node_ids.values():
+            raise ValueError(
+                f"faults.reboot.node {reboot.node} is none of the robot's drives (robot.node_ids)"
+            )
         return self
 
     @model_validator(mode="after")

@@ -33,6 +33,7 @@ SECTIONS = (
     ("recording", config.Recording),
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
+    ("faults.reboot", config.Reboot),
 )
 
 

@@ -20,8 +20,15 @@ FAULT_CASES: dict[str, dict[str, object]] = {
     "send errors 20 %": {"send_error_rate": 0.2},
     "firmware stops at 25 s": {"firmware_stop_at": 25.0},
     "controller stops at 40 s": {"controller_stop_at": 40.0},
+    "stall to the drives 0.3 s at 25 s (past the watchdog)": {
+        "burst": {"every": 25.0, "length": 0.3},
+        "direction": "to_drives",
+        "until": 25.5,
+    },
+    "drive rr reboots at 25 s": {"reboot": {"node": "rr", "at": 25.0}},
 }
-"""The standard fault table: each case alone, on the scenario's path, in lockstep."""
+"""The standard fault table: each case alone, on the scenario's path, in lockstep (a reboot's
+node given as its wheel: the scenario's robot.node_ids says which node that is)."""
 
 
 def fault_table(
@@ -34,6 +41,9 @@ def fault_table(
     for name, faults in (cases or FAULT_CASES).items():
         data = scenario.model_dump(mode="python")
         data["faults"] = {"seed": seed, **faults}
+        reboot = data["faults"].get("reboot")
+        if reboot is not None:
+            data["faults"]["reboot"] = {**reboot, "node": scenario.robot.node_ids[reboot["node"]]}
         data["operator"]["enabled"] = False
         summary = InProcessRun(
             config.Scenario.model_validate(data), None, noise=False, operator=False
@@ -50,6 +60,8 @@ def fault_table(
                 "stop_reason": summary["stop_reason"],
                 "bad_frames": summary["bad_frames"],
                 "send_retries": summary["send_retries"],
+                "speed_at_end": summary.get("speed_at_end"),
+                "left_rolling": summary.get("left_rolling"),
                 **{k: v for k, v in figures.items() if k.endswith("_ms")},
             }
         )
@@ -71,6 +83,8 @@ def format_fault_table(rows: list[dict[str, object]]) -> str:
             notes.append(f"bad frames {row['bad_frames']}")
         if row["send_retries"]:
             notes.append(f"send retries {row['send_retries']}")
+        if row.get("left_rolling"):
+            notes.append(f"left rolling at {float(row['speed_at_end']):.2f} m/s")  # type: ignore[arg-type]
         lines.append(
             f"| {row['case']} | {mm(row['rms_position_error'])} | {mm(row['max_position_error'])} "
             f"| {row['safe_stops']} | {'yes' if row['completed'] else 'no'} | {'; '.join(notes)} |"
