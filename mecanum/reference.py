@@ -34,6 +34,7 @@ SECTIONS = (
     ("recording", config.Recording),
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
+    ("faults.reboot", config.Reboot),
 )
 
 
