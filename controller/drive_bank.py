@@ -91,6 +91,10 @@ class DriveView:
     """(firmware, hardware) from Get_Version."""
     sdo: dict[int, tuple[float, int]] = field(default_factory=dict)
     """Endpoint ID -> (time [s], raw Value) of the drive's last TxSdo answer."""
+    sdo_asked: dict[int, float] = field(default_factory=dict)
+    """Endpoint ID -> when it was last asked by SDO [s]."""
+    round_trip: float | None = None
+    """The shortest time from an SDO read to its answer [s]: the bus's delay both ways."""
     configured_at: float | None = None
     """When the configuration was last sent to it [s]."""
     confirmed: bool = False
@@ -275,6 +279,9 @@ class DriveBank:
             elif command is _TXSDO:
                 endpoint_id = int(signals["Endpoint_ID"])
                 drive.sdo[endpoint_id] = (t, int(signals["Value"]))
+                asked = drive.sdo_asked.pop(endpoint_id, None)
+                if asked is not None and (drive.round_trip is None or t - asked < drive.round_trip):
+                    drive.round_trip = t - asked
                 if endpoint_id in self.expected:
                     drive.confirmed = self._confirmed(drive)
                 else:
@@ -462,6 +469,7 @@ class DriveBank:
                 continue
             read = {"Opcode": OPCODE_READ, "Endpoint_ID": endpoint_id, "Reserved": 0, "Value": 0}
             self.send(self.codec.encode(Command.RXSDO, node, read, t))
+            drive.sdo_asked.setdefault(endpoint_id, t)
 
     # -- what the drives say ---------------------------------------------------------------
     def wheel_speeds(self) -> list[float]:

@@ -269,6 +269,7 @@ class ControllerNode:
                 self.state = NodeState.RUNNING
                 if self.witness is not None:
                     self.witness.start()
+                self._check_delay()
             elif self.startup.phase is Phase.ARMING:
                 self.state = NodeState.ARMING
             return None
@@ -389,6 +390,29 @@ class ControllerNode:
                 math.hypot(*self.join.position),
                 self.join.duration,
             )
+
+    @property
+    def round_trip(self) -> float | None:
+        """The bus's round trip start-up measured, the shortest of the drives' [s]."""
+        trips = [d.round_trip for d in self.drives.values() if d.round_trip is not None]
+        return min(trips) if trips else None
+
+    def _check_delay(self) -> None:
+        """Warn where the bus's round trip, less the period the answer waits for the host's
+        next read, exceeds what the compensation assumes (controller.dead_time)."""
+        settings, trip = self.scenario.controller, self.round_trip
+        if settings.delay_tolerance is None or trip is None:
+            return
+        excess = trip - self.period - settings.dead_time
+        if excess > settings.delay_tolerance:
+            reason = (
+                f"the bus's round trip is {1000 * trip:.0f} ms, {1000 * excess:.0f} ms more than "
+                f"the period and controller.dead_time ({1000 * settings.dead_time:g} ms) give: "
+                "the compensation assumes too little delay, the tracking will suffer (mecanum-hil "
+                "identify measures it)"
+            )
+            log.warning("%s", reason)
+            self.warnings.append(reason)
 
     def _at_rest(self) -> bool:
         """Whether every wheel's latest encoder speed is under ``controller.rest_speed``."""

@@ -213,7 +213,7 @@ class RunSession:
 CONTROLLER_SUMMARY_KEYS = (
     "clipped_commands", "shaped_commands", "limited_commands", "limited_share", "min_scale",
     "join", "join_end", "rms_after_join", "limited", "imu", "warnings", "warned_periods",
-    "send_retries",
+    "round_trip", "send_retries",
     "foreign_frames",
     "energy_measured",
     "stop_reason", "stop_time", *SHUTDOWN_KEYS, "configuration_retries", "wheel_watch",
@@ -244,6 +244,7 @@ def controller_figures(
         "imu": None if node.witness is None else node.witness.figures(),
         "warnings": list(node.warnings),
         "warned_periods": node.warned_periods,
+        "round_trip": node.round_trip,
         **node.following.figures(),
         "send_retries": counters.send_retries,
         "bad_frames": dict(counters.bad_frames),

@@ -343,6 +343,14 @@ class ControllerSettings(Section):
         gt=0,
         le=3600,
     )
+    delay_tolerance: Real | None = _field(
+        0.025,
+        "How far the bus's round trip as start-up measures it (an SDO read to its answer, less "
+        "one period) may exceed controller.dead_time before a warning says the compensation "
+        "assumes too little [s]; null: not checked.",
+        gt=0,
+        le=10,
+    )
     imu_heading_limit: Real | None = _field(
         0.01,
         "With robot.imu: the heading the wheels and the gyroscope may disagree by within 0.5 s "

@@ -54,7 +54,7 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "energy_account", "odometry_drift", "peak_slip", "switches",
     "frames_tx", "frames_rx", "bus_load", "clipped_commands", "shaped_commands",
     "limited_commands", "limited_share", "min_scale", "join", "join_end", "rms_after_join",
-    "limited", "imu", "warnings", "warned_periods", "send_retries",
+    "limited", "imu", "warnings", "warned_periods", "round_trip", "send_retries",
     "bad_frames", "foreign_frames", "drive_refusals",
     "faults", "wall_time", "realtime_factor", "deadline_misses", "jitter_ms",
     "realtime_priority", "scheduler_slice", "memory_locked", "recording_lost",
