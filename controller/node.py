@@ -411,7 +411,7 @@ class ControllerNode:
                 "the compensation assumes too little delay, the tracking will suffer (mecanum-hil "
                 "identify measures it)"
             )
-            log.warning("%s", reason)
+            log.info("%s", reason)  # the command that ran the node says it, at its end
             self.warnings.append(reason)
 
     def _at_rest(self) -> bool:
@@ -430,8 +430,8 @@ class ControllerNode:
             return
         if self.scenario.controller.imu_on_fault == "stop":
             raise SafetyError(reason)
-        if not self.warnings:
-            log.warning("%s", reason)
+        if not self.warnings:  # the command that ran the node says it, at its end
+            log.info("%s", reason)
             self.warnings.append(reason)
         self.warned_periods += 1
 

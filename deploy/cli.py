@@ -226,6 +226,8 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
         print(f"stopped: {summary['stop_reason']}")
     elif summary.get("limited"):
         print(f"warning: {summary['limited']}", file=sys.stderr)
+    for warning in summary.get("warnings") or []:
+        print(f"warning: {warning}", file=sys.stderr)
     if summary.get("rolling_reason"):
         print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
     print(f"outputs in {path}/: trace.csv summary.json can.log figure.png run.rrd")
@@ -268,9 +270,11 @@ def _controller(args: argparse.Namespace) -> int:
         f"controller: {summary['ended_by']} after {summary['simulated']:.2f} s of the scenario, "
         f"{confirmed} of {len(idle)} drives confirmed IDLE; outputs in {out.path}/"
     )
+    if not args.part_of_run:  # else the run says it
+        for warning in [summary.get("limited"), *(summary.get("warnings") or [])]:
+            if warning:
+                print(f"warning: {warning}", file=sys.stderr)
     if summary.get("limited"):
-        if not args.part_of_run:  # else the run says it
-            print(f"warning: {summary['limited']}", file=sys.stderr)
         return 1
     return 0 if summary["all_idle"] else 1
 
