@@ -13,7 +13,7 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from controller.supervisor import MODE_NAMES
 from mecanum import __version__, catalog, config
@@ -226,7 +226,7 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
         print(f"stopped: {summary['stop_reason']}")
     elif summary.get("limited"):
         print(f"warning: {summary['limited']}", file=sys.stderr)
-    for warning in summary.get("warnings") or []:
+    for warning in cast("list[str]", summary.get("warnings") or []):
         print(f"warning: {warning}", file=sys.stderr)
     if summary.get("rolling_reason"):
         print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
