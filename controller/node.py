@@ -26,6 +26,7 @@ from typing import Any
 import can
 
 from controller.columns import CONTROL_COLUMNS
+from controller.commissioning import Commissioning
 from controller.compensation import Compensation, held_input_state, predicted_pose
 from controller.drive_bank import Counters, DriveBank, DriveView, state_name
 from controller.drive_model import DriveParams
@@ -72,6 +73,8 @@ class NodeState(Enum):
     """Waiting for the four heartbeats, their encoder rates and their versions."""
     ARMING = "arming"
     """Configured the drives, waiting for CLOSED_LOOP_CONTROL and the configuration's read-back."""
+    COMMISSIONING = "commissioning"
+    """Armed: the slow motion of controller.commissioning, checked against the IMU."""
     RUNNING = "running"
     PAUSED = "paused"
     """Operator STOP: wheels held at zero, reference time frozen, drives armed."""
@@ -148,6 +151,10 @@ class ControllerNode:
             self.witness = Witness(scenario, self.geometry)
             assert self.bank.imu is not None
             self.witness.view = self.bank.imu
+        self.commissioning = (
+            Commissioning(self.geometry, self.period) if scenario.controller.commissioning else None
+        )
+        """The slow motion before the run that checks the configuration against the IMU."""
         self.warnings: list[str] = []
         """What the checks that warn (rather than stop) said first."""
         self.warned_periods = 0
@@ -270,12 +277,20 @@ class ControllerNode:
                 if self.witness is not None:
                     self.witness.start()
                 self._check_delay()
+                if self.commissioning is not None:
+                    self.state = NodeState.COMMISSIONING
             elif self.startup.phase is Phase.ARMING:
                 self.state = NodeState.ARMING
             return None
         reason = fault(bank, t)
         if reason is not None:
             return self.safe_stop(reason, t)
+        if state is NodeState.COMMISSIONING:
+            try:
+                self._commission(t)
+            except SafetyError as exc:
+                return self.safe_stop(f"commissioning: {exc}", t)
+            return None
         if self.tau >= self.scenario.duration - 1e-9:
             return self._end(t)
         with self._lock:
@@ -396,6 +411,23 @@ class ControllerNode:
         """The bus's round trip start-up measured, the shortest of the drives' [s]."""
         trips = [d.round_trip for d in self.drives.values() if d.round_trip is not None]
         return min(trips) if trips else None
+
+    def _commission(self, t: float) -> None:
+        """One period of the commissioning motion (controller/commissioning.py)."""
+        program, witness = self.commissioning, self.witness
+        assert program is not None and witness is not None
+        self._track_coasting()
+        fl, fr, rr, rl = self.bank.wheel_speeds()
+        reason = witness.check(t, (fl, fr, rr, rl))
+        if reason is not None:
+            raise SafetyError(reason)
+        verdict = program.observe(t, (fl, fr, rr, rl), witness.yaw_rate)
+        if verdict is not None:
+            raise SafetyError(verdict.removeprefix("commissioning: "))
+        if program.done:
+            self.state = NodeState.RUNNING
+            return
+        self._send_wheels(inverse(self.geometry, *program.twist(t)), t)
 
     def _check_delay(self) -> None:
         """Warn where the bus's round trip, less the period the answer waits for the host's

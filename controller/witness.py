@@ -110,6 +110,9 @@ class Witness:
         """(the wheels' yaw rate, the gyroscope's [rad/s], the wheel speeds) per period."""
         self._velocity: tuple[float, float] | None = None
         self._gyro = 0.0
+        self.yaw_rate: float | None = None
+        """The gyroscope's yaw rate, its offset removed, at the last check [rad/s]; None when
+        it had no fresh sample."""
         self.slipping = False
         """Whether the last period's wheels turned otherwise than the gyroscope."""
         self.gyro_periods = 0
@@ -154,12 +157,14 @@ class Witness:
     def check(self, t: float, speeds: tuple[float, float, float, float]) -> str | None:
         """The wheels' speeds [rad/s] against the IMU at t [s]: why they disagree, or None."""
         sample = self._fresh(t)
+        self.yaw_rate = None
         if sample is None:
             return None
         h = self.period
         v1, v2, w_wheels = forward(self.geometry, *speeds)
         gyro = sample.yaw_rate - self.gyro_offset
         self._gyro = gyro
+        self.yaw_rate = gyro
         if self._started is None:
             self._started = t
         # the offsets tracked on: what the sensor keeps saying beyond the wheels, slowly

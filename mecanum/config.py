@@ -343,6 +343,12 @@ class ControllerSettings(Section):
         gt=0,
         le=3600,
     )
+    commissioning: bool = _field(
+        False,
+        "Before the run, drive forward slowly, stop, turn slowly (about 7 cm and 0.3 rad) and "
+        "check the wheels against robot.imu: a reversed motor or a wrong wheel radius is found "
+        "before the robot goes far (needs robot.imu).",
+    )
     delay_tolerance: Real | None = _field(
         0.025,
         "How far the bus's round trip as start-up measures it (an SDO read to its answer, less "
@@ -800,6 +806,14 @@ class Scenario(Section):
         if reboot is not None and reboot.node not in self.robot.node_ids.values():
             raise ValueError(
                 f"faults.reboot.node {reboot.node} is none of the robot's drives (robot.node_ids)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _commissioning_has_a_witness(self) -> Scenario:
+        if self.controller.commissioning and self.robot.imu is None:
+            raise ValueError(
+                "controller.commissioning checks the wheels against the robot's IMU: set robot.imu"
             )
         return self
 
