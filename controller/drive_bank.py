@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from controller.encoder_check import EncoderCheck
 from controller.energy_meter import EnergyMeter
 from mecanum import config, endpoints
 from mecanum.endpoints import OPCODE_READ, EndpointTable, Version
@@ -92,6 +93,8 @@ class DriveView:
     """When the configuration was last sent to it [s]."""
     confirmed: bool = False
     """Whether its SDO answers since then say it is configured as asked."""
+    command: float = 0.0
+    """The speed last commanded to it [rev/s]."""
 
 
 @dataclass
@@ -170,6 +173,8 @@ class DriveBank:
         self.last_command_at: float | None = None
         self.awaiting_version: set[int] = set()
         """Drives asked their version and not answered yet (other answers are foreign)."""
+        self.encoder_check = EncoderCheck(scenario, self.label)
+        """Each drive's position against its velocity's integral (controller/encoder_check.py)."""
         self.reconfigured: Counter[str] = Counter()
         """Wheel -> how often start-up sent its configuration again (a frame lost, or the
         drive read back another configuration)."""
@@ -211,6 +216,7 @@ class DriveBank:
                 drive.encoder_at = t
                 drive.position = position
                 drive.velocity = velocity
+                self.encoder_check.sample(node, t, position, velocity, drive.command)
             elif command is _HEARTBEAT:
                 state = int(signals["Axis_State"])
                 if state not in KNOWN_AXIS_STATES:
@@ -312,14 +318,19 @@ class DriveBank:
 
     def send_wheels(self, wheels: Sequence[float], t: float) -> None:
         """Set_Input_Vel of each wheel's speed [rad/s], in wheel order."""
-        encode, send = self.codec.encode, self.send
+        encode, send, drives = self.codec.encode, self.send, self.drives
         for (node, to_motor), speed in zip(self.targets, wheels, strict=True):
-            signals = {"Input_Vel": speed * to_motor, "Input_Torque_FF": 0.0}
+            motor = speed * to_motor
+            drives[node].command = motor
+            signals = {"Input_Vel": motor, "Input_Torque_FF": 0.0}
             send(encode(_SET_INPUT_VEL, node, signals, t))
         self.last_command_at = t
 
     def send_zero(self, nodes: Iterable[int], t: float) -> None:
         """Zero velocity to each of ``nodes``; a refused send is logged, the others still go."""
+        nodes = list(nodes)
+        for node in nodes:
+            self.drives[node].command = 0.0
         self._send_each(nodes, Command.SET_INPUT_VEL, {"Input_Vel": 0.0, "Input_Torque_FF": 0.0})
         self.last_command_at = t
 

@@ -8,7 +8,9 @@ other than closed loop. The wheel watch compares each wheel's measured speed wit
 drive model (controller/drive_model.py, the drives' measured lag and ramp) predicts from the
 commands sent: a drive armed in another control mode, a wheel held by a fault, another host
 commanding the drive, all look alike from here, as a wheel that stays away from its model for
-``controller.watch_periods`` periods by more than ``controller.watch_speed_error``.
+``controller.watch_periods`` periods by more than ``controller.watch_speed_error``. Each
+drive's encoder is checked against itself (controller/encoder_check.py): its position must
+follow the integral of its velocity, and its frames must not repeat while the wheel moves.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ def fault(bank: DriveBank, t: float) -> str | None:
         if drive.encoder_at is None or t - drive.encoder_at > stale_after + 1e-9:
             age = math.inf if drive.encoder_at is None else t - drive.encoder_at
             return f"stale encoder data from node {bank.label(node)}: {1000 * age:.0f} ms old"
+    verdict = bank.encoder_check.verdict
+    if verdict is not None:
+        node, why = verdict
+        return f"drive node {bank.label(node)}: {why}"
     return None
 
 

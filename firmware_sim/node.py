@@ -18,7 +18,15 @@ import can
 from firmware_sim import mechanics
 from firmware_sim.axis import Axis, AxisParams
 from firmware_sim.endpoints import serve
+from firmware_sim.faults import (
+    HEARTBEAT_SIGNALS,
+    EncoderFreeze,
+    FloorAndPush,
+    ForeignHeartbeats,
+    simulated_robot,
+)
 from firmware_sim.handlers import COMMANDS, REPLIES, reboot_action
+from firmware_sim.mechanics.vehicle import Vehicle
 from mecanum import config
 from mecanum.errors import ProtocolError
 from mecanum.kinematics import WHEELS, Wheel
@@ -71,7 +79,8 @@ class FirmwareNode:
         self.bus = bus
         self.codec = codec or Codec()
         robot, drive = scenario.robot, scenario.drive
-        self.scaling = WheelScaling.of(robot)
+        self.scaling = WheelScaling.of(simulated_robot(scenario).robot)
+        """The wheels as the plant turns them (``faults.plant`` may reverse one)."""
         self.wheel_of: dict[int, Wheel] = {robot.node_id(w): w for w in WHEELS}
         self.plant = mechanics.build(scenario)
         """The drivetrain and the robot: its pose is the true one, never sent to the host."""
@@ -104,6 +113,21 @@ class FirmwareNode:
         """Drives without power: they neither send nor handle frames (fault injection)."""
         self._wheel_axes = [(w, self.axes[robot.node_id(w)]) for w in WHEELS]
         self._cyclic_every = math.gcd(*self.cyclic_every.values()) if self.cyclic_every else 0
+        faults = scenario.faults
+        freeze = faults.encoder_freeze if faults is not None else None
+        self.freeze = (
+            None if freeze is None else EncoderFreeze(freeze, robot.node_ids[freeze.wheel])
+        )
+        """``faults.encoder_freeze``: the drive whose encoder frames freeze, or None."""
+        foreign = faults.foreign if faults is not None else None
+        self.foreign = None if foreign is None else ForeignHeartbeats(foreign)
+        """``faults.foreign``: another device's heartbeats, or None."""
+        forces = faults is not None and (faults.patch is not None or faults.push is not None)
+        plant = self.plant
+        self.floor = (
+            FloorAndPush(scenario, plant) if forces and isinstance(plant, Vehicle) else None
+        )
+        """``faults.patch`` and ``faults.push`` on the dynamic plant, or None."""
 
     def silence(self, node: int | None = None) -> None:
         """Cut one drive (or all of them, ``node=None``) off the bus."""
@@ -220,16 +244,20 @@ class FirmwareNode:
         speeds, angles, torques, means = (
             plant.motor_speed, plant.motor_angle, plant.motor_torque, plant.mean_speed,
         )  # fmt: skip
-        cyclic_every = self._cyclic_every
+        cyclic_every, floor, foreign = self._cyclic_every, self.floor, self.foreign
         while self.ticks < target:
             self.ticks += 1
             now = self.ticks * dt
             if noise is not None:
                 plant.disturb(noise, now)
+            if floor is not None:
+                floor.apply(now)
             laws = [axis.law(now, dt) for axis in axes]
             plant.step(laws, dt)
             for i, axis in enumerate(axes):
                 axis.settle(speeds[i], angles[i], torques[i], means[i], dt)
+            if foreign is not None:
+                self._foreign(foreign, now)
             if cyclic_every and self.ticks % cyclic_every == 0:
                 self._cyclic()
         if self.ticks == 0 and target == 0:
@@ -255,6 +283,11 @@ class FirmwareNode:
             for command in due:
                 self._reply(axis, command)
 
+    def _foreign(self, foreign: ForeignHeartbeats, now: float) -> None:
+        """The foreign device's heartbeats due by now [s] (``faults.foreign``)."""
+        for _ in range(foreign.due(now)):
+            self._send(self.codec.encode(_HEARTBEAT, foreign.spec.node, HEARTBEAT_SIGNALS, now))
+
     def _send(self, message: can.Message) -> None:
         try:
             self.bus.send(message)
@@ -270,4 +303,6 @@ class FirmwareNode:
     def _reply(self, axis: Axis, command: Command) -> None:
         """Send ``command``'s message of ``axis`` (a cyclic send, or the answer to a request)."""
         signals = REPLIES[command](axis, self.t)
+        if command is _ENCODER_ESTIMATES and self.freeze is not None:
+            signals = self.freeze.signals(axis.node, signals, self.t)
         self._send(self.codec.encode(command, axis.node, signals, self.t))

@@ -309,6 +309,13 @@ class ControllerSettings(Section):
     watch_periods: StrictInt = _field(
         25, "Periods in a row of departure that stop the robot (the wheel watch).", ge=1, le=10000
     )
+    encoder_check: Literal["stop", "warn", "off"] = _field(
+        "stop",
+        "Each drive's reported position against the integral of its reported velocity, and "
+        "frames repeated unchanged while the wheel should move (controller/encoder_check.py): "
+        "a drive whose encoder is inconsistent stops the robot, is warned of once, or is not "
+        "checked.",
+    )
     encoder_polling: bool = _field(
         False,
         "Request Get_Encoder_Estimates by RTR every period (drives whose cyclic encoder rate is "
@@ -652,6 +659,81 @@ class Burst(Section):
         return self
 
 
+WheelKey = Literal["fl", "fr", "rr", "rl"]
+
+
+class EncoderFreeze(Section):
+    """One drive's Get_Encoder_Estimates frozen from a time on, as a drive whose encoder (or its
+    estimator) hangs sends it: ``position``, the position held while the velocity stays live
+    (an encoder whose counts stop, the velocity from another source); ``frame``, both values
+    held, the same frame repeated."""
+
+    wheel: WheelKey = _field(description="The wheel whose drive's encoder freezes.")
+    at: Real = _field(description="From this time on [s].", ge=0)
+    what: Literal["position", "frame"] = _field(
+        "position", "position: Pos_Estimate held, Vel_Estimate live; frame: both held."
+    )
+
+
+class PlantFaults(Section):
+    """The simulated robot built otherwise than its scenario's ``robot`` says, from the start
+    (a configuration that lies about the robot): the controller keeps ``robot``'s values."""
+
+    reversed_wheel: WheelKey | None = _field(
+        None,
+        "This wheel turns the other way from what its motor does (robot.directions is wrong "
+        "for it: the motor wired or mounted the other way); absent: none.",
+    )
+    wheel_radius: Real | None = _field(
+        None,
+        "The simulated wheels' radius [m] in place of robot.wheel_radius (worn or other "
+        "wheels); absent: robot.wheel_radius.",
+        gt=0,
+        le=1.0,
+    )
+
+
+class ForeignDevice(Section):
+    """Another device on the bus: heartbeats (CAN Simple's ID 0x001 of its node) at a rate,
+    sent by the simulated drives' process."""
+
+    node: StrictInt = _field(
+        description="Its node ID (0..63), none of robot.node_ids.", ge=0, le=63
+    )
+    rate: Real = _field(200.0, "Heartbeats per second [Hz].", gt=0, le=2000)
+    at: Real = _field(0.0, "From this time on [s].", ge=0)
+
+
+class FrictionPatch(Section):
+    """A patch of low friction on the floor (a wet or oily spot): a disc in the world frame
+    where the floor's friction coefficient is another, from a time on (dynamic plant only)."""
+
+    center: Pair = _field(description="Centre of the disc, world frame [m].")
+    radius: Real = _field(description="Radius of the disc [m].", gt=0, le=1000)
+    friction_coefficient: Real = _field(
+        description="The floor's mu inside the disc [-] (plant.friction_coefficient outside).",
+        gt=0,
+        le=3,
+    )
+    at: Real = _field(0.0, "From this time on [s].", ge=0)
+
+
+class Push(Section):
+    """A push: a constant force on the body at its centre of mass, world frame, for a while
+    (someone bumping the robot; dynamic plant only)."""
+
+    at: Real = _field(description="When the push starts [s].", ge=0)
+    force: Pair = _field(description="(Fx, Fy), world frame [N].")
+    duration: Real = _field(description="How long it lasts [s].", gt=0, le=60)
+
+    @field_validator("force")
+    @classmethod
+    def _bounded(cls, force: tuple[float, float]) -> tuple[float, float]:
+        if math.hypot(*force) > 10000.0:
+            raise ValueError("a push of more than 10 kN")
+        return force
+
+
 class Faults(Section):
     """Fault injection on the bus and on the nodes; times [s] on the run clock (with start-up)."""
 
@@ -684,6 +766,15 @@ class Faults(Section):
         "act only before this time [s]; absent: the whole run.",
         ge=0,
     )
+    encoder_freeze: EncoderFreeze | None = _field(
+        None, "One drive's encoder position, or its whole frame, frozen from a time on."
+    )
+    plant: PlantFaults | None = _field(
+        None, "The simulated robot otherwise than robot says (a reversed motor, a wheel radius)."
+    )
+    foreign: ForeignDevice | None = _field(None, "Another device's heartbeats on the bus.")
+    patch: FrictionPatch | None = _field(None, "A patch of low friction on the floor.")
+    push: Push | None = _field(None, "A force on the body for a while.")
 
 
 class Scenario(Section):
@@ -718,6 +809,25 @@ class Scenario(Section):
             if time > self.duration:
                 raise ValueError(
                     f"sigma.switches: switch at {time} s is after duration {self.duration}"
+                )
+        return self
+
+    @model_validator(mode="after")
+    def _faults_fit_the_robot(self) -> Scenario:
+        faults = self.faults
+        if faults is None:
+            return self
+        foreign = faults.foreign
+        if foreign is not None and foreign.node in self.robot.node_ids.values():
+            raise ValueError(
+                f"faults.foreign.node {foreign.node} is a drive of the robot's "
+                "(robot.node_ids): a foreign device needs another node ID"
+            )
+        for key in ("patch", "push"):
+            if getattr(faults, key) is not None and self.plant.model != "dynamic":
+                raise ValueError(
+                    f"faults.{key} acts on forces: it needs plant.model dynamic "
+                    f"(not {self.plant.model})"
                 )
         return self
 

@@ -33,6 +33,11 @@ SECTIONS = (
     ("recording", config.Recording),
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
+    ("faults.encoder_freeze", config.EncoderFreeze),
+    ("faults.plant", config.PlantFaults),
+    ("faults.foreign", config.ForeignDevice),
+    ("faults.patch", config.FrictionPatch),
+    ("faults.push", config.Push),
 )
 
 

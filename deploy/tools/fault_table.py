@@ -1,4 +1,5 @@
-"""``mecanum-hil faults``: the standard fault table of a scenario, each fault alone, in lockstep."""
+"""``mecanum-hil faults``: the standard fault table of a scenario, each fault alone, in lockstep:
+the bus's and the nodes' faults, then those of the simulated drives and robot."""
 
 from __future__ import annotations
 
@@ -24,6 +25,42 @@ FAULT_CASES: dict[str, dict[str, object]] = {
 """The standard fault table: each case alone, on the scenario's path, in lockstep."""
 
 
+def simulated_cases(scenario: config.Scenario) -> dict[str, dict[str, object]]:
+    """The faults the simulated drives and robot carry (firmware_sim/faults.py), placed on the
+    scenario: from half its duration (10 s at most) on, the patch where its reference is then;
+    the patch and the push only on the dynamic plant (they act on forces)."""
+    from controller.trajectories import Reference
+
+    at = min(10.0, scenario.duration / 2)
+    robot = scenario.robot
+    node = next(n for n in range(10, 64) if n not in robot.node_ids.values())
+    cases: dict[str, dict[str, object]] = {
+        f"fr encoder position frozen at {at:g} s": {
+            "encoder_freeze": {"wheel": "fr", "at": at, "what": "position"}
+        },
+        f"fr encoder frame frozen at {at:g} s": {
+            "encoder_freeze": {"wheel": "fr", "at": at, "what": "frame"}
+        },
+        "fr motor reversed on the robot": {"plant": {"reversed_wheel": "fr"}},
+        "wheel radius 10 % larger on the robot": {
+            "plant": {"wheel_radius": 1.1 * robot.wheel_radius}
+        },
+        f"foreign device: node {node}'s heartbeats at 200 Hz": {
+            "foreign": {"node": node, "rate": 200.0}
+        },
+    }
+    if scenario.plant.model == "dynamic":
+        sample = Reference(scenario.trajectory)(at)
+        center = [float(sample.x[0]), float(sample.y[0])]
+        cases[f"low-friction patch (mu 0.05, 1 m) on the path at {at:g} s"] = {
+            "patch": {"center": center, "radius": 1.0, "friction_coefficient": 0.05}
+        }
+        cases[f"push 100 N for 0.3 s at {at:g} s"] = {
+            "push": {"at": at, "force": [100.0, 0.0], "duration": 0.3}
+        }
+    return cases
+
+
 def fault_table(
     scenario: config.Scenario, seed: int = 3, cases: dict[str, dict[str, object]] | None = None
 ) -> list[dict[str, object]]:
@@ -31,7 +68,9 @@ def fault_table(
     from deploy.runs.lockstep import InProcessRun
 
     rows = []
-    for name, faults in (cases or FAULT_CASES).items():
+    if cases is None:
+        cases = {**FAULT_CASES, **simulated_cases(scenario)}
+    for name, faults in cases.items():
         data = scenario.model_dump(mode="python")
         data["faults"] = {"seed": seed, **faults}
         data["operator"]["enabled"] = False

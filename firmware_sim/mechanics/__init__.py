@@ -99,7 +99,11 @@ motor's electrical power [W] (zero slip and roller spin in the kinematic model).
 
 
 def build(scenario: config.Scenario) -> Drivetrain:
-    """The drivetrain of ``scenario.plant.model``, at the scenario's initial pose."""
+    """The drivetrain of ``scenario.plant.model``, at the scenario's initial pose, built as the
+    robot ``faults.plant`` says it is (firmware_sim/faults.py) where it says so."""
+    from firmware_sim.faults import simulated_robot
+
+    scenario = simulated_robot(scenario)
     if scenario.plant.model == "kinematic":
         from firmware_sim.mechanics.kinematic import KinematicDrivetrain
 

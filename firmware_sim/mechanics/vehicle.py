@@ -85,6 +85,9 @@ class Vehicle:
         self.mean_speed = [0.0] * 4
         self.force = (0.0, 0.0, 0.0)
         """The disturbance on the body: (Fx [N], Fy [N]) at the centre of mass, Mz [Nm]."""
+        self.push: tuple[float, float] | None = None
+        """A force on the body at its centre of mass, world frame (Fx [N], Fy [N]), counted
+        with the disturbance (``faults.push``); None: none."""
         self.slip = [0.0] * 4
         self.rolling_speed = [0.0] * 4
         self.power = [0.0] * 4
@@ -114,6 +117,15 @@ class Vehicle:
     def pose(self) -> tuple[float, float, float]:
         return self.x, self.y, self.theta
 
+    def grips(self) -> list[float]:
+        """Each wheel's grip, mu N [N], in wheel order."""
+        return [wheel[8] for wheel in self._wheels]
+
+    def set_grip(self, i: int, grip: float) -> None:
+        """Wheel i's grip from the next step on [N] (the floor under it changed)."""
+        wheel = self._wheels[i]
+        self._wheels[i] = (*wheel[:8], grip, *wheel[9:])
+
     @property
     def twist(self) -> tuple[float, float, float]:
         """The body's velocity (u [m/s], v [m/s], w [rad/s]) at the wheels' centre."""
@@ -139,6 +151,11 @@ class Vehicle:
         # The body's generalized force and its Jacobian: the disturbance and the gyroscopic
         # terms (explicit: neither is stiff), then each contact's share.
         fx, fy, mz = self.force
+        push = self.push
+        if push is not None:  # into the body frame, at the step's start
+            c, sn = math.cos(self.theta), math.sin(self.theta)
+            fx += c * push[0] + sn * push[1]
+            fy += c * push[1] - sn * push[0]
         qx = fx + m * w * v + m * w * w * cx
         qy = fy - m * w * u + m * w * w * cy
         qz = cx * fy - cy * fx + mz - m * w * (cx * u + cy * v)
