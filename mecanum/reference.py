@@ -35,6 +35,11 @@ SECTIONS = (
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
     ("faults.reboot", config.Reboot),
+    ("faults.encoder_freeze", config.EncoderFreeze),
+    ("faults.plant", config.PlantFaults),
+    ("faults.foreign", config.ForeignDevice),
+    ("faults.patch", config.FrictionPatch),
+    ("faults.push", config.Push),
 )
 
 
