@@ -47,6 +47,8 @@ _POWERS = Command.GET_POWERS
 _BUS_VOLTAGE_CURRENT = Command.GET_BUS_VOLTAGE_CURRENT
 _TXSDO = Command.TXSDO
 _VERSION = Command.GET_VERSION
+_IQ = Command.GET_IQ
+_TEMPERATURE = Command.GET_TEMPERATURE
 """Enum members as module constants: a class attribute lookup of a member costs a call."""
 KNOWN_AXIS_STATES = frozenset(int(s) for s in AxisState)
 """The axis states of ODrive's 0.6 value table; anything else in a heartbeat is damaged."""
@@ -86,6 +88,12 @@ class DriveView:
     """Get_Powers or Get_Bus_Voltage_Current: the first the drive sends is the one counted."""
     version: tuple[Version, Version] | None = None
     """(firmware, hardware) from Get_Version."""
+    iq_at: float | None = None
+    iq: float = 0.0  # [A] Iq_Measured of the drive's last Get_Iq
+    temperature_at: float | None = None
+    fet_temperature: float = math.nan  # [degC] of the last Get_Temperature
+    motor_temperature: float = math.nan  # [degC]
+    bus_voltage: float = math.nan  # [V] of the last Get_Bus_Voltage_Current
     sdo: dict[int, tuple[float, int]] = field(default_factory=dict)
     """Endpoint ID -> (time [s], raw Value) of the drive's last TxSdo answer."""
     configured_at: float | None = None
@@ -222,8 +230,16 @@ class DriveBank:
                 faulty = bool(drive.errors) or state != _CLOSED_LOOP
                 drive.fault_reports = drive.fault_reports + 1 if faulty else 0
             elif command is _POWERS or command is _BUS_VOLTAGE_CURRENT:
+                if command is _BUS_VOLTAGE_CURRENT:
+                    drive.bus_voltage = signals["Bus_Voltage"]
                 if not self.energy.measure(drive, command, signals, t):
                     counters.foreign_frames[_FOREIGN_KIND[command]] += 1
+            elif command is _IQ:  # the joint's effort (--ros)
+                drive.iq_at, drive.iq = t, signals["Iq_Measured"]
+            elif command is _TEMPERATURE:  # the drive's diagnostics (--ros)
+                drive.temperature_at = t
+                drive.fet_temperature = signals["FET_Temperature"]
+                drive.motor_temperature = signals["Motor_Temperature"]
             elif command is _TXSDO:
                 endpoint_id = int(signals["Endpoint_ID"])
                 drive.sdo[endpoint_id] = (t, int(signals["Value"]))

@@ -31,6 +31,21 @@ class Odometry:
         )
         return self.pose
 
+    def preview(self, angles: tuple[float, float, float, float]) -> tuple[float, float, float]:
+        """The pose :meth:`update` would give for ``angles``, without advancing (--ros publishes
+        the odometry of the periods the controller does not run: paused, stopping)."""
+        last = self._last
+        if last is None:
+            return self.pose
+        return advance_pose(
+            self.geometry,
+            (self.x, self.y, self.theta),
+            angles[0] - last[0],
+            angles[1] - last[1],
+            angles[2] - last[2],
+            angles[3] - last[3],
+        )
+
     @property
     def pose(self) -> tuple[float, float, float]:
         return self.x, self.y, self.theta

@@ -27,6 +27,10 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 """128 + the signal's number, as a shell reports a process a signal ended."""
 CONFIG_HELP = "scenario YAML file, or a built-in scenario's name (mecanum-hil list)"
+ROS_HELP = (
+    "publish odometry, joint states, diagnostics, mode and sigma on ROS 2, and take sigma, "
+    "STOP and RESUME from it (ros: in the scenario; pip install 'mecanum-hil[ros]')"
+)
 
 
 def _scenario(args: argparse.Namespace) -> config.Scenario:
@@ -152,12 +156,23 @@ def _hold_viewer(telemetry: object) -> None:
         telemetry.close_viewer()  # type: ignore[attr-defined]
 
 
+def _ros_scenario(args: argparse.Namespace, scenario: config.Scenario) -> config.Scenario:
+    """--ros: the wheels are there (else one line, exit 2, before the run makes anything), and
+    the simulated drives report what the bridge publishes."""
+    if not getattr(args, "ros", False):
+        return scenario
+    from deploy.ros import require, with_drive_reports
+
+    require()
+    return with_drive_reports(scenario)
+
+
 def _run(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
     from deploy.runs.lockstep import InProcessRun
     from deploy.tools.progress import progress_bar
 
-    scenario = _scenario(args)
+    scenario = _ros_scenario(args, _scenario(args))
     if (args.processes or args.realtime) and args.viewer != "none":
         raise config.ConfigError(
             f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
@@ -176,7 +191,12 @@ def _run(args: argparse.Namespace) -> int:
         from deploy.runs.separate import run_processes
 
         summary = run_processes(
-            scenario, Path(args.config), out, noise=not args.no_noise, duration=args.duration
+            scenario,
+            Path(args.config),
+            out,
+            noise=not args.no_noise,
+            duration=args.duration,
+            ros=args.ros,
         )
     elif args.realtime:
         from deploy.runs.separate import run_realtime
@@ -188,12 +208,13 @@ def _run(args: argparse.Namespace) -> int:
             noise=not args.no_noise,
             operator_port=args.operator_port,
             announce=lambda text: print(text, file=sys.stderr, flush=True),
+            ros=args.ros,
         )
     elif args.slcan:
         from deploy.runs.slcan import run_slcan
 
         port = 0 if args.operator_port is None else args.operator_port
-        summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port)
+        summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port, ros=args.ros)
     else:
         run = InProcessRun(
             scenario,
@@ -201,6 +222,7 @@ def _run(args: argparse.Namespace) -> int:
             noise=not args.no_noise,
             operator_port=args.operator_port,
             viewer=args.viewer,
+            ros=args.ros,
         )
         telemetry = run.telemetry
         if run.operator_url:
@@ -233,7 +255,7 @@ def _controller(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
     from deploy.runs.nodes import run_controller
 
-    scenario = _scenario(args)
+    scenario = _ros_scenario(args, _scenario(args))
     _check_operator_port(scenario, args.operator_port)
     out = RunDirectory(args.out)
     out.begin()
@@ -252,6 +274,7 @@ def _controller(args: argparse.Namespace) -> int:
         bus_log=not args.part_of_run,
         run_summary=not args.part_of_run,
         figures=not args.lean,
+        ros=args.ros,
     )
     idle = summary["idle_confirmed"]
     confirmed = sum(1 for at in idle.values() if at is not None)
@@ -276,6 +299,10 @@ def _firmware(args: argparse.Namespace) -> int:
     from deploy.runs.nodes import run_firmware
 
     scenario = config.load(args.config)
+    if args.ros:  # a part of a --ros run: the drives report what the bridge publishes
+        from deploy.ros import with_drive_reports
+
+        scenario = with_drive_reports(scenario)
     out = None
     if args.out:
         out = RunDirectory(make_directory(Path(args.out)))
@@ -673,6 +700,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--viewer", choices=VIEWERS, default="none", help=VIEWER_HELP)
     run.add_argument("--operator-port", type=_port, default=None, help="override operator.port")
     run.add_argument("--duration", **DURATION_OPTION)
+    run.add_argument("--ros", action="store_true", help=ROS_HELP)
     run.set_defaults(handler=_run)
 
     node_options = argparse.ArgumentParser(add_help=False)
@@ -695,6 +723,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="no run.rrd and no figure.png (rerun and matplotlib stay unloaded: a small "
         "computer starts and ends sooner; mecanum-hil plot DIR draws the figure later)",
     )
+    controller.add_argument("--ros", action="store_true", help=ROS_HELP)
     controller.add_argument("--part-of-run", action="store_true", help=argparse.SUPPRESS)
     controller.set_defaults(handler=_controller)
 
@@ -724,6 +753,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="[HOST:]PORT",
         help="serve the drives behind a simulated SLCAN adapter on TCP (loopback; 0: a free port)",
     )
+    firmware.add_argument("--ros", action="store_true", help=argparse.SUPPRESS)
     firmware.set_defaults(handler=_firmware)
 
     operator = commands.add_parser("operator", help="send a command to a running controller")

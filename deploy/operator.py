@@ -556,7 +556,7 @@ def start_channels(
 def serve_channels_until(channels: Sequence[Any], deadline: float) -> None:
     """Serve unthreaded channels until monotonic ``deadline``, then return (sleeping if idle)."""
     for channel in channels:
-        if isinstance(channel, SerialChannel):
+        if not isinstance(channel, OperatorServer):  # a serial link, ROS 2: without blocking
             channel.serve_until(deadline)
     servers = [c for c in channels if isinstance(c, OperatorServer)]
     if servers:

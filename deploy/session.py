@@ -218,6 +218,7 @@ CONTROLLER_SUMMARY_KEYS = (
     "encoder_disagreement", "encoder_disagreement_window", "operator_refused",
     "error", "deadline_misses", "jitter_ms",
     "realtime_priority", "scheduler_slice", "memory_locked", "recording_lost", "process_died",
+    "ros",
 )  # fmt: skip
 """What summary.json takes from the controller's side as it is (null where a runner has none:
 no deadlines in lockstep, no recorder process)."""

@@ -636,6 +636,71 @@ class Recording(Section):
     )
 
 
+ROS_NAME = r"^[A-Za-z][A-Za-z0-9_]*$"
+ROS_NAMESPACE = r"^(/?[A-Za-z][A-Za-z0-9_]*)*/?$|^$"
+Variance = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=1e9)]
+DEFAULT_POSE_COVARIANCE = (0.001, 0.001, 1e6, 1e6, 1e6, 0.01)
+DEFAULT_TWIST_COVARIANCE = (0.001, 0.001, 1e6, 1e6, 1e6, 0.01)
+
+
+class Ros(Section):
+    """The ROS 2 bridge of ``--ros`` (``pip install 'mecanum-hil[ros]'``; README, "ROS 2")."""
+
+    node_name: str = _field(
+        "mecanum_hil", "Name of the ROS 2 node.", pattern=ROS_NAME, max_length=64
+    )
+    namespace: str = _field(
+        "", "Namespace of the node's topics and services ('' for none, e.g. /robot1).",
+        pattern=ROS_NAMESPACE, max_length=128,
+    )
+    odom_frame_id: str = _field(
+        "odom", "Frame of odom's pose (REP 105), of reference_pose and sim/true_pose.",
+        pattern=ROS_NAME, max_length=64,
+    )
+    base_frame_id: str = _field(
+        "base_link", "odom's child frame: the robot's body (REP 105).",
+        pattern=ROS_NAME, max_length=64,
+    )
+    rate_hz: Real | None = _field(
+        None,
+        "Rate of odom, joint_states, mode, sigma, reference_pose and sim/true_pose [Hz]; "
+        "null: every control period. It divides the loop rate (rounded to whole periods).",
+        gt=0,
+        le=2000,
+    )
+    diagnostics_rate_hz: Real = _field(
+        1.0, "Rate of /diagnostics [Hz] (diagnostic_updater's default).", gt=0, le=100
+    )
+    pose_covariance_diagonal: tuple[Variance, Variance, Variance, Variance, Variance, Variance] = (
+        _field(
+            DEFAULT_POSE_COVARIANCE,
+            "Diagonal of odom's pose covariance (x, y, z, roll, pitch, yaw) [m^2, rad^2]: a "
+            "planar robot's z, roll and pitch are unknown, hence large.",
+        )
+    )
+    twist_covariance_diagonal: tuple[
+        Variance, Variance, Variance, Variance, Variance, Variance
+    ] = _field(
+        DEFAULT_TWIST_COVARIANCE,
+        "Diagonal of odom's twist covariance (vx, vy, vz, wx, wy, wz) [(m/s)^2, (rad/s)^2].",
+    )
+    realtime_factor: Real = _field(
+        1.0,
+        "Lockstep runs with --ros: simulated seconds per wall second (1: paced to real time, "
+        "as ROS tools expect; 0: as fast as the loop and the publisher go). Stamps and /clock "
+        "are simulated time either way; real-time runners ignore it.",
+        ge=0,
+        le=1000,
+    )
+    queue_seconds: Real = _field(
+        2.0,
+        "Periods of records the queue to the publisher holds [s]; a real-time loop drops "
+        "what does not fit (ros.dropped in summary.json), a lockstep run waits for room.",
+        gt=0,
+        le=60,
+    )
+
+
 Probability = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, le=1.0)]
 
 
@@ -706,6 +771,7 @@ class Scenario(Section):
     bus: Bus = _field(Bus(), "The CAN interface.")
     operator: Operator = _field(Operator(), "The operator command channel.")
     recording: Recording = _field(Recording(), "The recorder of real-time runs.")
+    ros: Ros = _field(Ros(), "The ROS 2 bridge (--ros).")
     faults: Faults | None = _field(None, "Fault injection; absent means none.")
 
     @model_validator(mode="after")

@@ -31,6 +31,7 @@ SECTIONS = (
     ("bus", config.Bus),
     ("operator", config.Operator),
     ("recording", config.Recording),
+    ("ros", config.Ros),
     ("faults", config.Faults),
     ("faults.burst", config.Burst),
 )

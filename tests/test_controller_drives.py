@@ -109,12 +109,14 @@ def test_every_axis_state_is_understood_and_other_tools_traffic_is_foreign():
         counters = run.controller.counters
         assert counters.bad_frames == {}
         assert counters.foreign_frames == {
-            "get_iq": 1,
-            "get_temperature": 2,
             "get_version": 1,
             "get_torques": 1,
             "get_temperature_request": 1,
-        }  # node 3 answered the other tool's Get_Temperature request: counted too
+        }  # Get_Iq and Get_Temperature are the drives' state (--ros publishes it): kept
+        drive = run.controller.drives[1]
+        assert (drive.iq, drive.fet_temperature, drive.motor_temperature) == pytest.approx(
+            (0.9, 30.0, 35.0)
+        )
         # A drive calibrating anticogging (state 14) is a drive that left closed loop, not noise.
         for _ in range(3):
             tool.send(frame(3, "Heartbeat", **ANTICOGGING))

@@ -62,7 +62,7 @@ RUN_SUMMARY_KEYS: tuple[str, ...] = (
     "encoder_disagreement_window",
     "ended_by", "stop_commanded_at", "idle_commanded_at", "idle_confirmed", "all_idle",
     "idle_latency", "error",
-    "pids", "operator_refused", "process_died",
+    "pids", "operator_refused", "process_died", "ros",
 )  # fmt: skip
 """The keys of every HIL run's summary.json, whatever the runner: one that does not apply to a
 runner (jitter in lockstep, faults without a faults section) is null, never absent."""

@@ -48,7 +48,10 @@ class InProcessRun:
         operator: bool = True,
         operator_port: int | None = None,
         viewer: str = "none",
+        ros: bool = False,
     ) -> None:
+        """``ros``: publish on ROS 2 and take its requests (--ros; deploy/ros/), paced by
+        ``ros.realtime_factor``."""
         from deploy.operator import close_channels, start_channels
 
         self.scenario = scenario
@@ -60,6 +63,9 @@ class InProcessRun:
         """(step time [s], true x [m], true y [m]) of the last steps."""
         self.steps = 0
         self.wall_time = 0.0
+        self.ros: Any = None
+        """The ROS 2 bridge of --ros (deploy.ros.bridge.RosBridge), or None."""
+        self.ros_figures: dict[str, Any] | None = None
         self.mode = "lockstep"
         self.error: str | None = None
         # Acquired in one order and released in reverse by the session, also when a later
@@ -84,6 +90,16 @@ class InProcessRun:
                 else [],
                 close_channels,
             )
+            if ros:
+                from deploy.ros.bridge import RosBridge
+                from deploy.ros.records import RecordMaker
+
+                self.ros = session.acquire(
+                    RosBridge(scenario, self.controller, lockstep=True, truth=True),
+                    self._close_ros,
+                )
+                self.ros.channel.start()
+                self._records = RecordMaker(self.controller)
             self.trace: TraceWriter | None = (
                 session.acquire(out.trace_writer(HIL_COLUMNS), TraceWriter.close) if out else None
             )
@@ -120,6 +136,9 @@ class InProcessRun:
         if bus_log is None:
             return None
         return lambda message: bus_log.record(message, self.clock, rx=to_host)
+
+    def _close_ros(self, bridge: Any) -> None:
+        self.ros_figures = bridge.close()
 
     def _close_telemetry(self, telemetry: Any) -> None:
         controller = self.controller
@@ -159,12 +178,13 @@ class InProcessRun:
         disarms = [axis.disarmed_at for axis in self.firmware.axes.values()]
         return disarms, self.firmware.wheel_speeds()
 
-    def _step_controller(self, t: float) -> None:
+    def _step_controller(self, t: float) -> tuple[float, ...] | None:
         if not self.node_faults.controller_alive(t):
-            return
+            return None
         row = self.controller.step(t)
         if row is not None:
             self._row(row)
+        return row
 
     def _row(self, row: tuple[float, ...]) -> None:
         full = hil_row((*row, self.clock), self.firmware.plant_row(), self._true_at(row[-1]))
@@ -178,7 +198,10 @@ class InProcessRun:
         t = self.steps * self.scenario.period
         self.clock = t
         self._step_firmware(t)
-        self._step_controller(t)
+        row = self._step_controller(t)
+        if self.ros is not None:
+            truth = self.firmware.plant.pose
+            self.ros.put(self._records.make(t, row, truth=truth))
         self.steps += 1
         if self.steps % OUTPUT_CHECK == 0 and self.controller.state is not NodeState.STOPPING:
             failed = self.output_error()
@@ -209,10 +232,15 @@ class InProcessRun:
     def run(self, progress: Callable[[float], None] | None = None) -> dict[str, Any]:
         """Run to the end of the scenario (or a stop); returns the summary."""
         started = time.perf_counter()
+        factor = self.scenario.ros.realtime_factor if self.ros is not None else 0.0
         try:
             with termination_as_interrupt():
                 try:
                     while not self.finished:
+                        if factor > 0:  # --ros: paced so that ROS tools see a live robot
+                            ahead = self.clock / factor - (time.perf_counter() - started)
+                            if ahead > 0:
+                                time.sleep(ahead)
                         self.step()
                         if progress is not None and self.steps % 50 == 0:
                             progress(self.controller.tau)
@@ -262,6 +290,7 @@ class InProcessRun:
         figures = controller_figures(controller, self.controller_end, self.channels)
         figures["error"] = self.error
         figures["recording_lost"] = self.recording_lost()
+        figures["ros"] = self.ros_figures
         return self.session.summary(
             self.recorded() if trace is None else trace,
             controller.supervisor.events,

@@ -76,6 +76,7 @@ def run_controller(
     run_summary: bool = False,
     figures: bool = True,
     keep: dict[str, Any] | None = None,
+    ros: bool = False,
 ) -> dict[str, Any]:
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal.
 
@@ -86,13 +87,16 @@ def run_controller(
     The loop's thread is the process's only busy thread: the trace, can.log and run.rrd are
     written by the recorder process, and the operator channel is served in the loop's idle
     wait (a bounded number of lines a period). ``recording``: also write run.rrd;
-    ``bus_log``: also write can.log (the frames this node sends and receives).
+    ``bus_log``: also write can.log (the frames this node sends and receives). ``ros``: a
+    ROS 2 process publishes the loop's records and takes requests (--ros; deploy/ros/), its
+    requests served in the idle wait as the operator's lines are.
     """
     from deploy.record.recorder import Recorder
 
     session = RunSession(scenario, out, "controller")
     clock = {"t": 0.0}
     held: dict[str, ControllerNode] = {}
+    ros_figures: dict[str, Any] = {}
 
     def close_recorder(recorder: Recorder) -> None:
         """The recorder's last writes: the switch events and the stop, once the node ran."""
@@ -128,6 +132,17 @@ def run_controller(
             start_channels(node, scenario.operator, operator_port, threaded=False),
             close_channels,
         )
+        bridge = None
+        if ros:
+            from deploy.ros.bridge import RosBridge
+            from deploy.ros.records import RecordMaker
+
+            bridge = session.acquire(
+                RosBridge(scenario, node, lockstep=False),
+                lambda b: ros_figures.update(b.close()),
+            )
+            channels = [*channels, bridge.channel]
+            records = RecordMaker(node)
     except BaseException:
         session.close()
         raise
@@ -142,6 +157,8 @@ def run_controller(
     memory_locked = lock_memory()
     timing = LoopTiming()
     start = time.monotonic() if start_at is None else start_at
+    if bridge is not None:
+        bridge.set_start(start)  # ROS stamps: the wall clock's time of node time t
     started = time.perf_counter()
     interrupted: str | None = None
 
@@ -169,6 +186,9 @@ def run_controller(
         row = node.step(t)
         if row is not None:
             recorder.row((*row, t))
+        if bridge is not None:
+            jitter = timing.jitter
+            bridge.put(records.make(t, row, jitter[-1] if jitter else math.nan))
         periods["n"] += 1
         if periods["n"] % RECORDER_CHECK == 0 and not node.ended and recorder_lost(t):
             return False
@@ -219,6 +239,7 @@ def run_controller(
                 },
                 "wall_time": wall,
                 "process_died": lost_recorder or None,
+                "ros": ros_figures or None,
                 "interrupted": interrupted,
                 "realtime_priority": realtime_priority,
                 "scheduler_slice": scheduler_slice,

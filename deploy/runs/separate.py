@@ -55,6 +55,7 @@ def run_processes(
     out: RunDirectory,
     noise: bool = True,
     duration: float | None = None,
+    ros: bool = False,
 ) -> dict[str, Any]:
     """--processes: the simulated drives and the controller each in a process of its own, on a
     bus served here. ``duration``: the controller's ``--duration`` (the scenario, shortened so,
@@ -70,7 +71,9 @@ def run_processes(
         notifier = can.Notifier(
             logger_bus, [lambda m: bus_log.record(m, time.monotonic() - start_at)]
         )
-        firmware, controller = _start_nodes(config_path, out, server.url, start_at, noise, duration)
+        firmware, controller = _start_nodes(
+            config_path, out, server.url, start_at, noise, duration, ros
+        )
     except BaseException:
         held.release()
         raise
@@ -147,12 +150,13 @@ def _start_nodes(
     start_at: float,
     noise: bool,
     duration: float | None = None,
+    ros: bool = False,
 ) -> tuple[subprocess.Popen[Any], subprocess.Popen[Any]]:
     """The simulated drives' and the controller's processes of a --processes run, on the bus
     served at ``url``, their t = 0 at monotonic ``start_at``; ``duration``: the controller's
-    --duration."""
+    --duration; ``ros``: both with --ros."""
     common = ["--interface", "remote", "--channel", url, "--out", str(out.path),
-              "--start-at", repr(start_at)]  # fmt: skip
+              "--start-at", repr(start_at), *(["--ros"] if ros else [])]  # fmt: skip
     command = [sys.executable, "-m", "deploy"]
     env = {"PYTHONUNBUFFERED": "1"}
     firmware = start_child(
@@ -207,6 +211,7 @@ def run_realtime(
     operator_port: int | None = None,
     announce: Callable[[str], None] = print,
     link: DriveLink = DATAGRAM_LINK,
+    ros: bool = False,
 ) -> dict[str, Any]:
     """--realtime: the controller in this process, the simulated drives in one of their own.
 
@@ -219,6 +224,7 @@ def run_realtime(
     command = [sys.executable, "-m", "deploy", "firmware-sim", str(config_path), *link.serve]
     command += ["--out", str(out.path), "--start-at", repr(start_at)]
     command += [] if noise else ["--no-noise"]
+    command += ["--ros"] if ros else []
     env = {"PYTHONUNBUFFERED": "1"}
     firmware = start_child(command, env=env, stdout=subprocess.PIPE, text=True)
     started = time.perf_counter()
@@ -237,6 +243,7 @@ def run_realtime(
             announce=announce,
             recording=False,
             keep=figures,
+            ros=ros,
         )
     except KeyboardInterrupt as exc:
         interrupted = exc  # the controller stopped the robot: merge what was recorded

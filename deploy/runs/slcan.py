@@ -31,10 +31,11 @@ def run_slcan(
     noise: bool = True,
     operator_port: int | None = None,
     announce: Callable[[str], None] = print,
+    ros: bool = False,
 ) -> dict[str, Any]:
     """Both nodes with the simulated adapter between them; returns the run's summary."""
     summary = run_realtime(
-        scenario, config_path, out, noise, operator_port, announce, link=SLCAN_LINK
+        scenario, config_path, out, noise, operator_port, announce, link=SLCAN_LINK, ros=ros
     )
     adapter = out.file(ADAPTER_SUMMARY)
     summary["adapter"] = json.loads(adapter.read_text()) if adapter.is_file() else None
