@@ -692,6 +692,14 @@ class Ros(Section):
         ge=0,
         le=1000,
     )
+    wait_for_subscriber: Real = _field(
+        0.0,
+        "Before the run starts, wait up to this long for a subscriber of odom [s] (DDS "
+        "discovery takes a second or so: a tool started first then sees the run from its "
+        "first period); 0: start at once.",
+        ge=0,
+        le=600,
+    )
     queue_seconds: Real = _field(
         2.0,
         "Periods of records the queue to the publisher holds [s]; a real-time loop drops "

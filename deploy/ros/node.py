@@ -344,6 +344,13 @@ class Publisher:
         array.status.append(status)
         self._send("/diagnostics", array)
 
+    def wait_for_subscriber(self) -> None:
+        """Up to ``ros.wait_for_subscriber`` [s] for a subscriber of odom to be matched."""
+        deadline = time.monotonic() + self.settings.wait_for_subscriber
+        odom = self.publishers["odom"]
+        while time.monotonic() < deadline and odom.get_subscription_count() == 0:
+            time.sleep(0.02)
+
     def figures(self) -> dict[str, Any]:
         return {
             "published": dict(self.published),
@@ -398,6 +405,7 @@ def serve(spec: BridgeSpec, conn: Any, commands: Any) -> None:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
     publisher.start()
+    publisher.wait_for_subscriber()
     try:
         conn.send("ready")
     except OSError:
