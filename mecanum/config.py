@@ -650,16 +650,22 @@ class Ros(Section):
         "mecanum_hil", "Name of the ROS 2 node.", pattern=ROS_NAME, max_length=64
     )
     namespace: str = _field(
-        "", "Namespace of the node's topics and services ('' for none, e.g. /robot1).",
-        pattern=ROS_NAMESPACE, max_length=128,
+        "",
+        "Namespace of the node's topics and services ('' for none, e.g. /robot1).",
+        pattern=ROS_NAMESPACE,
+        max_length=128,
     )
     odom_frame_id: str = _field(
-        "odom", "Frame of odom's pose (REP 105), of reference_pose and sim/true_pose.",
-        pattern=ROS_NAME, max_length=64,
+        "odom",
+        "Frame of odom's pose (REP 105), of reference_pose and sim/true_pose.",
+        pattern=ROS_NAME,
+        max_length=64,
     )
     base_frame_id: str = _field(
-        "base_link", "odom's child frame: the robot's body (REP 105).",
-        pattern=ROS_NAME, max_length=64,
+        "base_link",
+        "odom's child frame: the robot's body (REP 105).",
+        pattern=ROS_NAME,
+        max_length=64,
     )
     rate_hz: Real | None = _field(
         None,
@@ -678,11 +684,11 @@ class Ros(Section):
             "planar robot's z, roll and pitch are unknown, hence large.",
         )
     )
-    twist_covariance_diagonal: tuple[
-        Variance, Variance, Variance, Variance, Variance, Variance
-    ] = _field(
-        DEFAULT_TWIST_COVARIANCE,
-        "Diagonal of odom's twist covariance (vx, vy, vz, wx, wy, wz) [(m/s)^2, (rad/s)^2].",
+    twist_covariance_diagonal: tuple[Variance, Variance, Variance, Variance, Variance, Variance] = (
+        _field(
+            DEFAULT_TWIST_COVARIANCE,
+            "Diagonal of odom's twist covariance (vx, vy, vz, wx, wy, wz) [(m/s)^2, (rad/s)^2].",
+        )
     )
     realtime_factor: Real = _field(
         1.0,

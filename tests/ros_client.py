@@ -49,8 +49,19 @@ def main():
     rclpy.init()
     node = rclpy.create_node("user_client")
     ns = args.namespace.rstrip("/")
-    got = {name: [] for name in ("odom", "joint_states", "diagnostics", "mode", "sigma",
-                                 "reference_pose", "true_pose", "clock")}
+    got = {
+        name: []
+        for name in (
+            "odom",
+            "joint_states",
+            "diagnostics",
+            "mode",
+            "sigma",
+            "reference_pose",
+            "true_pose",
+            "clock",
+        )
+    }
     last = {"at": None}
 
     def keep(name, entry):
@@ -58,31 +69,63 @@ def main():
         last["at"] = time.monotonic()
 
     def on_odom(m):
-        keep("odom", {
-            "ns": nanoseconds(m.header.stamp), "frame": m.header.frame_id,
-            "child": m.child_frame_id, "x": m.pose.pose.position.x, "y": m.pose.pose.position.y,
-            "theta": yaw(m.pose.pose.orientation), "vx": m.twist.twist.linear.x,
-            "vy": m.twist.twist.linear.y, "wz": m.twist.twist.angular.z,
-            "pose_cov": list(m.pose.covariance), "twist_cov": list(m.twist.covariance),
-        })
+        keep(
+            "odom",
+            {
+                "ns": nanoseconds(m.header.stamp),
+                "frame": m.header.frame_id,
+                "child": m.child_frame_id,
+                "x": m.pose.pose.position.x,
+                "y": m.pose.pose.position.y,
+                "theta": yaw(m.pose.pose.orientation),
+                "vx": m.twist.twist.linear.x,
+                "vy": m.twist.twist.linear.y,
+                "wz": m.twist.twist.angular.z,
+                "pose_cov": list(m.pose.covariance),
+                "twist_cov": list(m.twist.covariance),
+            },
+        )
 
     def on_joints(m):
-        keep("joint_states", {"ns": nanoseconds(m.header.stamp), "name": list(m.name),
-                              "position": list(m.position), "velocity": list(m.velocity),
-                              "effort": list(m.effort)})
+        keep(
+            "joint_states",
+            {
+                "ns": nanoseconds(m.header.stamp),
+                "name": list(m.name),
+                "position": list(m.position),
+                "velocity": list(m.velocity),
+                "effort": list(m.effort),
+            },
+        )
 
     def on_diagnostics(m):
-        keep("diagnostics", {
-            "ns": nanoseconds(m.header.stamp),
-            "status": [{"name": s.name, "level": int.from_bytes(s.level, "little")
-                        if isinstance(s.level, bytes) else int(s.level),
-                        "message": s.message, "hardware_id": s.hardware_id,
-                        "values": {kv.key: kv.value for kv in s.values}} for s in m.status],
-        })
+        keep(
+            "diagnostics",
+            {
+                "ns": nanoseconds(m.header.stamp),
+                "status": [
+                    {
+                        "name": s.name,
+                        "level": int.from_bytes(s.level, "little")
+                        if isinstance(s.level, bytes)
+                        else int(s.level),
+                        "message": s.message,
+                        "hardware_id": s.hardware_id,
+                        "values": {kv.key: kv.value for kv in s.values},
+                    }
+                    for s in m.status
+                ],
+            },
+        )
 
     def pose_entry(m):
-        return {"ns": nanoseconds(m.header.stamp), "frame": m.header.frame_id,
-                "x": m.pose.position.x, "y": m.pose.position.y, "theta": yaw(m.pose.orientation)}
+        return {
+            "ns": nanoseconds(m.header.stamp),
+            "frame": m.header.frame_id,
+            "x": m.pose.position.x,
+            "y": m.pose.position.y,
+            "theta": yaw(m.pose.orientation),
+        }
 
     stream = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(Odometry, f"{ns}/odom", on_odom, stream)
@@ -90,16 +133,19 @@ def main():
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, stream)
     node.create_subscription(String, f"{ns}/mode", lambda m: keep("mode", m.data), stream)
     node.create_subscription(UInt8, f"{ns}/sigma", lambda m: keep("sigma", m.data), stream)
-    node.create_subscription(PoseStamped, f"{ns}/reference_pose",
-                             lambda m: keep("reference_pose", pose_entry(m)), stream)
-    node.create_subscription(PoseStamped, f"{ns}/sim/true_pose",
-                             lambda m: keep("true_pose", pose_entry(m)), stream)
-    node.create_subscription(Clock, "/clock", lambda m: keep("clock", nanoseconds(m.clock)),
-                             stream)
+    node.create_subscription(
+        PoseStamped, f"{ns}/reference_pose", lambda m: keep("reference_pose", pose_entry(m)), stream
+    )
+    node.create_subscription(
+        PoseStamped, f"{ns}/sim/true_pose", lambda m: keep("true_pose", pose_entry(m)), stream
+    )
+    node.create_subscription(Clock, "/clock", lambda m: keep("clock", nanoseconds(m.clock)), stream)
     sigma_publisher = node.create_publisher(UInt8, f"{ns}/sigma_request", 10)
-    clients = {"set_dexterous": node.create_client(SetBool, f"{ns}/set_dexterous"),
-               "stop": node.create_client(Trigger, f"{ns}/stop"),
-               "resume": node.create_client(Trigger, f"{ns}/resume")}
+    clients = {
+        "set_dexterous": node.create_client(SetBool, f"{ns}/set_dexterous"),
+        "stop": node.create_client(Trigger, f"{ns}/stop"),
+        "resume": node.create_client(Trigger, f"{ns}/resume"),
+    }
     plan = []
     for item in args.call:
         what, at = item.rsplit("@", 1)
@@ -107,8 +153,9 @@ def main():
         plan.append({"kind": "call", "name": name, "value": value == "true", "at": float(at)})
     for item in args.publish_sigma:
         value, at = item.rsplit("@", 1)
-        plan.append({"kind": "publish", "name": "sigma_request", "value": int(value),
-                     "at": float(at)})
+        plan.append(
+            {"kind": "publish", "name": "sigma_request", "value": int(value), "at": float(at)}
+        )
     plan.sort(key=lambda p: p["at"])
     calls = []
     pending = []
@@ -129,15 +176,21 @@ def main():
                 entry["error"] = "service not available"
                 calls.append(entry)
                 continue
-            request = SetBool.Request(data=step["value"]) if step["name"] == "set_dexterous" \
+            request = (
+                SetBool.Request(data=step["value"])
+                if step["name"] == "set_dexterous"
                 else Trigger.Request()
+            )
             pending.append((entry, client.call_async(request)))
         for entry, future in list(pending):
             if future.done():
                 pending.remove((entry, future))
                 response = future.result()
-                entry.update(success=response.success, message=response.message,
-                             answered_at=got["odom"][-1]["ns"] * 1e-9)
+                entry.update(
+                    success=response.success,
+                    message=response.message,
+                    answered_at=got["odom"][-1]["ns"] * 1e-9,
+                )
                 calls.append(entry)
         if last["at"] is not None and time.monotonic() - last["at"] > args.quiet and not pending:
             break

@@ -120,10 +120,14 @@ def test_without_the_wheels_ros_says_what_to_install(
     assert cli.main(["run", "circle", "--out", str(out), "--ros"]) == 2
     assert cli.main(["controller", "circle", "--out", str(out), "--ros"]) == 2
     lines = capsys.readouterr().err.splitlines()
-    assert lines == [
-        "mecanum-hil: error: --ros needs ROS 2's Python wheels (rclpy not found): "
-        "pip install 'mecanum-hil[ros]'"
-    ] * 2
+    assert (
+        lines
+        == [
+            "mecanum-hil: error: --ros needs ROS 2's Python wheels (rclpy not found): "
+            "pip install 'mecanum-hil[ros]'"
+        ]
+        * 2
+    )
     assert not out.exists()  # refused before the run made anything
 
 
@@ -211,7 +215,9 @@ def test_sigma_stop_and_resume_from_ros2_take_effect_on_the_wire(tmp_path: Path)
         ["--duration", "4"], namespace="/robot1",
     )  # fmt: skip
     col = {name: i for i, name in enumerate(columns)}
-    answers = {c["name"] + ("" if c["kind"] == "call" else f"={c['value']}"): c for c in got["calls"]}
+    answers = {
+        c["name"] + ("" if c["kind"] == "call" else f"={c['value']}"): c for c in got["calls"]
+    }
     assert answers["set_dexterous"]["success"] is True
     assert answers["set_dexterous"]["message"] == "mode DEXTEROUS requested"
     assert (answers["stop"]["success"], answers["stop"]["message"]) == (True, "stopping")

@@ -10,6 +10,7 @@ for its recorder: its time is simulated, and nothing is lost.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import threading
@@ -165,10 +166,8 @@ class RosBridge:
         """Real time: node time 0 is monotonic ``start``; stamps are the wall clock's (ROS
         time) of the node time they carry."""
         offset = time.time() - time.monotonic() + start
-        try:
+        with contextlib.suppress(OSError):  # a dead ROS process is found at the close
             self._conn.send(("offset", offset))
-        except OSError:
-            pass
 
     @property
     def dropped(self) -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -75,6 +76,7 @@ class RecordMaker:
         node = self.node
         bank = node.bank
         feedback = bank.feedback
+        last: tuple[Any, ...]
         if row is not None:
             measured = [row[i] for i in _MEASURED]
             twist = forward(node.geometry, *measured)
@@ -112,5 +114,3 @@ class RecordMaker:
             [d.fet_temperature for d in drives], [d.motor_temperature for d in drives],
             [d.bus_voltage for d in drives], truth, lateness, self._reason_bytes,
         )  # fmt: skip
-
-
