@@ -66,9 +66,10 @@ def ros_environment() -> dict[str, str]:
     }
 
 
-def scenario_file(tmp_path: Path, **ros: Any) -> Path:
+def scenario_file(tmp_path: Path, drive: dict[str, Any] | None = None, **ros: Any) -> Path:
     data = yaml.safe_load((ROOT / "config" / "circle.yaml").read_text())
     data["ros"] = ros
+    data["drive"].update(drive or {})
     path = tmp_path / "circle-ros.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -133,7 +134,7 @@ def test_without_the_wheels_ros_says_what_to_install(
 
 @needs_ros
 def test_a_user_reads_the_run_on_ros2_as_trace_csv_holds_it(tmp_path: Path) -> None:
-    config = scenario_file(tmp_path, wait_for_subscriber=20.0)
+    config = scenario_file(tmp_path, {"bus_voltage_period": 0.5}, wait_for_subscriber=20.0)
     got, summary, columns, trace = run_with_client(tmp_path, config, [], ["--duration", "3"])
     col = {name: i for i, name in enumerate(columns)}
     ros = summary["ros"]
@@ -266,3 +267,81 @@ def test_sigma_stop_and_resume_from_ros2_take_effect_on_the_wire(tmp_path: Path)
     ]
     assert states and set(states) == {"paused"}
     assert max(t_node) > resumed_at + 1.0 and summary["stop_reason"] is None
+
+
+def test_a_period_record_is_the_row_in_its_fixed_type() -> None:
+    from deploy.ros.records import RECORD_DTYPE, RecordMaker
+    from deploy.runs.lockstep import InProcessRun
+    from mecanum import config
+    from tests.conftest import scenario_data
+
+    sigma = {"initial": 1, "switches": []}
+    data = scenario_data(
+        duration=3.0,
+        settle_time=1.0,
+        sigma=sigma,
+        drive={"iq_period": 0.01, "temperature_period": 0.1},
+    )
+    run = InProcessRun(config.validate(data), None, operator=False)
+    try:
+        maker = RecordMaker(run.controller)
+        records = []
+        for _ in range(300):
+            t = run.steps * run.scenario.period
+            count = len(run.rows)
+            run.step()
+            row = run.rows[-1] if len(run.rows) > count else None
+            records.append((maker.make(t, row), row))
+        typed = np.array([r for r, _ in records], dtype=RECORD_DTYPE)
+    finally:
+        run.close()
+    running = [(r, row) for r, row in zip(typed, [row for _, row in records], strict=True) if row]
+    assert len(running) > 100 and typed["row"][0] == 0  # start-up: a record, no odometry
+    from deploy.record.columns import HIL_COLUMNS
+
+    col = {name: i for i, name in enumerate(HIL_COLUMNS)}
+    for record, row in running:
+        assert record["row"] == 1 and record["stamp"] == row[col["t_odometry"]]
+        assert list(record["pose"]) == [row[col["x"]], row[col["y"]], row[col["theta"]]]
+        assert record["twist"][0] == pytest.approx(row[col["v1_meas"]], abs=1e-12)
+    last = running[-1][0]
+    assert np.isfinite(last["effort"]).all() and (last["axis_state"] == 8).all()
+    assert np.isfinite(last["fet_temperature"]).all() and np.isnan(last["bus_voltage"]).all()
+
+
+def test_ros_requests_are_answered_by_the_operator_channels_rules() -> None:
+    import multiprocessing
+
+    from deploy.ros.bridge import RosChannel
+
+    class Target:
+        def __init__(self) -> None:
+            self.calls: list[Any] = []
+
+        def request_mode(self, sigma: int) -> None:
+            self.calls.append(("mode", sigma))
+
+        def pause(self) -> None:
+            self.calls.append("pause")
+
+        def resume(self) -> None:
+            self.calls.append("resume")
+
+        def status(self) -> dict[str, Any]:
+            return {}
+
+    target = Target()
+    ours, theirs = multiprocessing.Pipe()
+    channel = RosChannel(target, ours)
+    for line in ("MODE ENERGY_SAVING", "STOP", "RESUME", "MODE FAST", "FLY"):
+        theirs.send(line)
+    channel.serve_until(0.0, budget=3)  # a real-time loop's idle wait: a few a period
+    channel.serve_until(0.0)
+    replies = [theirs.recv() for _ in range(5)]
+    assert replies == [
+        "OK mode ENERGY_SAVING requested", "OK stopping", "OK resuming",
+        "ERR usage: MODE DEXTEROUS|ENERGY_SAVING", "ERR unknown command FLY",
+    ]  # fmt: skip
+    assert target.calls == [("mode", 0), "pause", "resume"]
+    assert (channel.answered, channel.refusals) == (5, 2)
+    channel.close()

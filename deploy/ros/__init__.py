@@ -48,13 +48,13 @@ def require() -> None:
 
 def with_drive_reports(scenario: config.Scenario) -> config.Scenario:
     """The scenario whose simulated drives send what ``--ros`` publishes: Get_Iq (the joints'
-    effort) at the encoders' rate, Get_Temperature and Get_Bus_Voltage_Current (the drives'
-    diagnostics) at the diagnostics rate; a period the scenario sets already is kept."""
+    effort) at the encoders' rate, Get_Temperature (the drives' diagnostics) at the diagnostics
+    rate; a period the scenario sets already is kept. Get_Bus_Voltage_Current is left as the
+    scenario has it: a drive's first power report is the one its energy is counted from, and
+    a slow one would take the place of Get_Powers."""
     drive = scenario.drive
-    every = 1.0 / scenario.ros.diagnostics_rate_hz
     periods = {
         "iq_period": drive.iq_period or drive.encoder_period or scenario.period,
-        "temperature_period": drive.temperature_period or every,
-        "bus_voltage_period": drive.bus_voltage_period or every,
+        "temperature_period": drive.temperature_period or 1.0 / scenario.ros.diagnostics_rate_hz,
     }
     return scenario.model_copy(update={"drive": drive.model_copy(update=periods)})
