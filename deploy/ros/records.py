@@ -1,9 +1,10 @@
 """The record a control period hands to the ROS 2 process: fixed size, typed, made in microseconds.
 
 One record a period, running or not (the drives' diagnostics and, in lockstep, /clock go on
-through start-up and the stop); the odometry, joints, mode, sigma and reference only when
-the period made a trace row (``row``), with that row's values: what is published is what
-trace.csv holds.
+through start-up and the stop). A period that made a trace row (``row`` 1) carries that row's
+odometry, reference and sigmas: what is published is what trace.csv holds. Once the robot has
+run, a period without a row (paused, stopping: ``row`` 2) carries the pose the wheels have
+moved the last row's since and the measured twist; before, none (``row`` 0).
 """
 
 from __future__ import annotations
