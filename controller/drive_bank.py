@@ -112,6 +112,9 @@ class DriveView:
     """Whether this host asked it for IDLE since it last armed it."""
     rebooted_at: float | None = None
     """When the host saw it had restarted (a brown-out?) [s]; None: never."""
+    restart_candidate: tuple[float, float] | None = None
+    """(time [s], position [rev]) of an encoder frame counting from 0 where the drive cannot
+    have turned there, until the next frame shows a restart or a damaged frame."""
     reboot_signs: list[str] = field(default_factory=list)
     """What showed the restart: its heartbeat, its position counted from 0."""
     command: float = 0.0
@@ -255,8 +258,18 @@ class DriveBank:
                 position = signals["Pos_Estimate"]
                 velocity = signals["Vel_Estimate"]
                 plausible = self._plausible(drive, t, position, velocity)
-                if not plausible and self._restarted(drive, t, position, velocity):
-                    self._rebooted(drive, t, "its position counted again from 0")
+                # A damaged frame can read near 0 once; a restarted drive counts on from there:
+                # the next frame tells which
+                candidate = drive.restart_candidate
+                if candidate is not None:
+                    drive.restart_candidate = None
+                    if self._follows(candidate, t, position, velocity):
+                        self._rebooted(drive, t, "its position counted again from 0")
+                    else:
+                        counters.bad_frames["implausible"] += 1
+                elif not plausible and self._restarted(drive, t, position, velocity):
+                    drive.restart_candidate = (t, position)
+                    continue
                 if drive.rebooted_at is not None:  # counted from 0 now: the speed alone is used
                     if abs(velocity) <= self.speed_bound:
                         drive.encoder_at, drive.velocity = t, velocity
@@ -345,6 +358,15 @@ class DriveBank:
             return False
         reach = self.speed_bound * max(t - drive.encoder_at, self.period) + self._count
         return abs(position) <= reach < abs(drive.position)
+
+    def _follows(
+        self, candidate: tuple[float, float], t: float, position: float, velocity: float
+    ) -> bool:
+        """Whether an encoder estimate is within reach of the ``candidate`` (t, position)."""
+        if not -self.speed_bound <= velocity <= self.speed_bound:
+            return False
+        reach = self.speed_bound * max(t - candidate[0], self.period) + self._count
+        return abs(position - candidate[1]) <= reach
 
     def _rebooted(self, drive: DriveView, t: float, sign: str) -> None:
         if drive.rebooted_at is None:
