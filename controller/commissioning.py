@@ -1,13 +1,13 @@
 """A commissioning step before the run: a short, slow motion the IMU checks the wheels by.
 
 Between start-up and the scenario's first period the robot drives forward slowly, stops, turns
-slowly and stops (``PROGRAM``: about 7 cm and 0.3 rad). The IMU's witness (controller/witness.py)
-checks every period as in the run, and each segment is judged whole at its end:
+slowly and stops (``PROGRAM``: about 7 cm and 0.3 rad). Each segment is judged whole at its end,
+from the wheels' turn and the gyroscope's (controller/witness.py reads it):
 
 - driving forward, the body must not turn: one that turns by more than TURN_LIMIT has a wheel
   that pushes the wrong way; the wheel whose reversal explains the gyroscope is named (a
   reversed motor, ``robot.directions``);
-- turning, the gyroscope's turn over the wheels' must be within RATIO_LIMIT of 1: otherwise
+- turning, the gyroscope's turn over the wheels' must be within RATIO_LIMIT (5 %) of 1: otherwise
   ``robot.wheel_radius`` or ``robot.gear_ratio`` does not describe the robot.
 
 Pure: no bus, no clock.
@@ -21,7 +21,7 @@ from mecanum.kinematics import WHEELS, Geometry, forward
 
 TURN_LIMIT = 0.02
 """[rad]"""
-RATIO_LIMIT = 0.1
+RATIO_LIMIT = 0.05
 """[-]"""
 
 

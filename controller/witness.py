@@ -45,6 +45,8 @@ heading, where ``controller.imu_heading_limit`` is null."""
 RATIO = (0.8, 1.25)
 """A ratio of the wheels' turn to the body's outside it is named a wrong radius or gear; inside
 it the wheels slip."""
+SPEED_FOR_RATIO = 0.1
+"""The wheels' speed [m/s] above which the body's speed over theirs names a wrong radius."""
 TRACK = 10.0
 """The time constant the offsets are tracked with while running [s]: slow beside a fault's
 half second, quick beside the bias instability's drift."""
@@ -203,12 +205,22 @@ class Witness:
         ):
             return self._heading_reason()
         if self.slip_limit is not None and apart > self.slip_limit:
-            return (
+            head = (
                 f"the IMU and the wheels disagree: the body moves {1000 * apart:.0f} mm/s apart "
                 f"from the wheels' twist (controller.imu_slip_limit {1000 * self.slip_limit:g} "
-                "mm/s): the wheels slip together (a low-friction patch, a push), or a wrong "
-                "robot.wheel_radius"
+                "mm/s)"
             )
+            turned = abs(drift) > 0.25 * (self.heading_limit or FUSE)
+            flip = self._reversed_wheel() if turned else None
+            if flip is not None:
+                return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
+            wheels, body = math.hypot(v1, v2), math.hypot(e1, e2)
+            if wheels > SPEED_FOR_RATIO and not RATIO[0] < body / wheels < RATIO[1]:
+                return (
+                    f"{head}: the body moves {body / wheels:.2f} times as fast as the wheels say "
+                    "(a wrong robot.wheel_radius or robot.gear_ratio?)"
+                )
+            return f"{head}: the wheels slip together (a low-friction patch, a push)"
         return None
 
     def turn(self) -> float | None:

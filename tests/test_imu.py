@@ -139,3 +139,56 @@ def test_a_slip_the_wheels_share_is_named_within_half_a_second():
         assert "the IMU and the wheels disagree" in summary["stop_reason"]
         assert rows[-1, COLUMN["t"]] - first <= 0.5
         assert summary["all_idle"] is True
+
+
+def lying(faults, seed, commissioning):
+    """config/circle.yaml on a robot its configuration lies about, with an IMU."""
+    data = config.shortened(config.load(CONFIG / "circle.yaml"), 12.0).model_dump(mode="json")
+    data["faults"] = faults
+    data["robot"]["imu"] = {"seed": seed}
+    data["controller"]["commissioning"] = commissioning
+    run = InProcessRun(config.validate(data), None, noise=False, operator=False)
+    summary = run.run()
+    rows = np.array(run.rows)
+    if not len(rows):
+        return summary, 0.0
+    off = np.hypot(
+        rows[:, COLUMN["x_true"]] - rows[:, COLUMN["x"]],
+        rows[:, COLUMN["y_true"]] - rows[:, COLUMN["y"]],
+    )
+    return summary, float(np.max(off))
+
+
+LIES = {
+    "reversed motor": ({"plant": {"reversed_wheel": "fr"}}, "wheel fr turns against"),
+    "wheel radius 10 % larger": ({"plant": {"wheel_radius": 0.055}}, "robot.wheel_radius"),
+    "wheel radius halved": ({"plant": {"wheel_radius": 0.025}}, "robot.wheel_radius"),
+}
+
+
+@pytest.mark.parametrize("lie", list(LIES))
+def test_a_configuration_that_lies_about_the_robot_is_stopped_near_the_start(lie):
+    """Without the IMU these completed metres off (the reversed motor stopped late as a slip);
+    with it the run stops within its first seconds, the odometry a few centimetres off."""
+    faults, named = LIES[lie]
+    for seed in range(5):
+        summary, off = lying(faults, seed, commissioning=False)
+        assert summary["stop_reason"] is not None and "IMU" in summary["stop_reason"], seed
+        if lie != "wheel radius 10 % larger":  # named by its ratio where it is clear
+            assert named in summary["stop_reason"], summary["stop_reason"]
+        assert summary["stop_time"] < 3.0 and off < 0.1 and summary["all_idle"] is True
+
+
+@pytest.mark.parametrize("lie", ["wheel radius 10 % larger", "wheel radius halved"])
+def test_commissioning_finds_a_wrong_radius_before_the_run(lie):
+    faults, named = LIES[lie]
+    for seed in range(5):
+        summary, off = lying(faults, seed, commissioning=True)
+        reason = summary["stop_reason"]
+        assert reason.startswith("commissioning: turning, the gyroscope measured"), reason
+        assert named in reason and off < 0.01 and summary["duration"] == 0.0
+
+
+def test_commissioning_passes_a_robot_as_configured():
+    summary, _ = lying(None, 3, commissioning=True)
+    assert summary["ended_by"] == "completed"
