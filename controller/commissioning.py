@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mecanum.kinematics import WHEELS, Geometry, forward
+from controller.witness import reversed_wheel
+from mecanum.kinematics import Geometry, forward
 
 TURN_LIMIT = 0.02
 """[rad]"""
@@ -118,15 +119,6 @@ class Commissioning:
 
     def _reversed(self) -> str | None:
         """The wheel whose reversal would have turned the robot as the gyroscope says."""
-        h = self.period
-        best, best_error = None, abs(self._wheels - self._body)
-        for i, wheel in enumerate(WHEELS):
-            turned = 0.0
-            for speeds in self._speeds:
-                flipped = list(speeds)
-                flipped[i] = -flipped[i]
-                turned += forward(self.geometry, *flipped)[2] * h
-            error = abs(turned - self._body)
-            if error < 0.5 * best_error:
-                best, best_error = wheel.key, error
-        return best
+        return reversed_wheel(
+            self.geometry, self.period, self._speeds, self._wheels, self._body, 0.5
+        )

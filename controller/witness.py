@@ -33,6 +33,8 @@ from mecanum import config
 from mecanum.imu import ImuSample
 from mecanum.kinematics import WHEELS, Geometry, forward
 
+Speeds = tuple[float, float, float, float]
+"""Wheel speeds (FL, FR, RR, RL) [rad/s]."""
 WINDOW = 0.5
 """The time the heading disagreement counts over [s]."""
 TAU = 1.0
@@ -108,7 +110,7 @@ class Witness:
         self.accel_offset = (0.0, 0.0)
         self.calibrated = False
         size = max(1, round(WINDOW / self.period))
-        self._window: deque[tuple[float, float, tuple[float, ...]]] = deque(maxlen=size)
+        self._window: deque[tuple[float, float, Speeds]] = deque(maxlen=size)
         """(the wheels' yaw rate, the gyroscope's [rad/s], the wheel speeds) per period."""
         self._velocity: tuple[float, float] | None = None
         self._gyro = 0.0
@@ -268,17 +270,9 @@ class Witness:
         """The wheel whose reversal explains the gyroscope over the window, or None."""
         h = self.period
         body = sum(b for _, b, _ in self._window) * h
-        best, best_error = None, abs(sum(a for a, _, _ in self._window) * h - body)
-        for i, wheel in enumerate(WHEELS):
-            turned = 0.0
-            for _, _, speeds in self._window:
-                flipped = list(speeds)
-                flipped[i] = -flipped[i]
-                turned += forward(self.geometry, *flipped)[2] * h
-            error = abs(turned - body)
-            if error < 0.3 * best_error:
-                best, best_error = wheel.key, error
-        return best
+        wheels = sum(a for a, _, _ in self._window) * h
+        speeds = [s for _, _, s in self._window]
+        return reversed_wheel(self.geometry, h, speeds, wheels, body, 0.3)
 
     def _fresh(self, t: float) -> ImuSample | None:
         view = self.view
@@ -300,3 +294,27 @@ class Witness:
             "heading": self.heading,
             "gyro_heading_periods": self.gyro_periods,
         }
+
+
+def reversed_wheel(
+    geometry: Geometry,
+    period: float,
+    speeds: list[Speeds],
+    wheels: float,
+    body: float,
+    share: float,
+) -> str | None:
+    """The wheel (its key) whose reversal in the measured ``speeds`` [rad/s], one a ``period``
+    [s], turns the robot as the gyroscope did (``body`` [rad]) within ``share`` of the error the
+    speeds as measured leave (they turned it ``wheels`` [rad]); None when no wheel does."""
+    best, best_error = None, abs(wheels - body)
+    for i, wheel in enumerate(WHEELS):
+        turned = 0.0
+        for measured in speeds:
+            flipped = list(measured)
+            flipped[i] = -flipped[i]
+            turned += forward(geometry, *flipped)[2] * period
+        error = abs(turned - body)
+        if error < share * best_error:
+            best, best_error = wheel.key, error
+    return best
