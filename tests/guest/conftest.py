@@ -66,7 +66,11 @@ SCENARIO: dict[str, Any] = {
         "heartbeat_timeout": 10.0,
         "startup_timeout": 30.0,
         "stop_timeout": 5.0,
+        # the round trip start-up measures is the emulated machine's, hundreds of ms
+        "delay_tolerance": None,
     },
+    # Nor can its loop track: a run's end is judged on the wire here, the tracking on the host
+    "limits": {"max_rms_error": None, "max_limited_share": 1.0},
     "drive": {"physics_step": 0.01, "encoder_period": 0.05, "watchdog_timeout": 10.0},
     # The kinematic plant: half the dynamic one's CPU a step, for an emulated CPU that the
     # simulated drives' physics otherwise falls behind the wall clock on (the plant's physics

@@ -69,6 +69,9 @@ def test_identify_against_the_simulated_drives_over_vcan1(
         values = re.search(r"controller: \{[^}]*\}", written.read_text())
         assert values is not None, written.read_text()
         assert "drive_lag" in values.group(0) and "ramp_rate" in values.group(0)
+    elif code == 2:  # so few fresh speeds that no fit is tried: said in one line, exit 2
+        assert "encoder samples, too few to fit" in identify.text(), identify.text()
+        assert written.read_text() == scenario.read_text()  # nothing written
     else:
         assert code == 1, identify.text()
         assert "did not converge in 40 steps: these values are not to be used" in identify.text()
