@@ -244,14 +244,16 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
         f"({summary['realtime_factor']:.1f}x), rms position error (true pose) {rms_text}, "
         f"frames tx {summary['frames_tx']}, bus load {100 * float(summary['bus_load']):.1f} %"  # type: ignore[arg-type]
     )
-    if summary.get("stop_reason"):
-        print(f"stopped: {summary['stop_reason']}")
-    elif summary.get("limited"):
-        print(f"warning: {summary['limited']}", file=sys.stderr)
+    rolling = summary.get("rolling_reason")
+    if summary.get("stop_reason"):  # the stop and what it left, in one line
+        print(f"stopped: {summary['stop_reason']}" + (f"; {rolling}" if rolling else ""))
+    else:
+        if summary.get("limited"):
+            print(f"warning: {summary['limited']}", file=sys.stderr)
+        if rolling:
+            print(f"warning: {rolling}", file=sys.stderr)
     for warning in cast("list[str]", summary.get("warnings") or []):
         print(f"warning: {warning}", file=sys.stderr)
-    if summary.get("rolling_reason"):
-        print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
     print(f"outputs in {path}/: trace.csv summary.json can.log figure.png run.rrd")
 
 
@@ -282,13 +284,15 @@ def _controller(args: argparse.Namespace) -> int:
     )
     idle = summary["idle_confirmed"]
     confirmed = sum(1 for at in idle.values() if at is not None)
-    if summary.get("rolling_reason") and not args.part_of_run:  # else the run says it
-        print(f"warning: {summary['rolling_reason']}", file=sys.stderr)
-    if summary["stop_reason"]:
+    rolling = summary.get("rolling_reason")
+    if summary["stop_reason"]:  # the stop and what it left, in one line
         silent = [wheel for wheel, at in idle.items() if at is None]
         unconfirmed = f"; no IDLE heartbeat from {', '.join(silent)}" if silent else ""
-        print(f"stopped: {summary['stop_reason']}{unconfirmed}", file=sys.stderr)
+        left = f"; {rolling}" if rolling else ""
+        print(f"stopped: {summary['stop_reason']}{unconfirmed}{left}", file=sys.stderr)
         return 1
+    if rolling and not args.part_of_run:  # else the run says it
+        print(f"warning: {rolling}", file=sys.stderr)
     print(
         f"controller: {summary['ended_by']} after {summary['simulated']:.2f} s of the scenario, "
         f"{confirmed} of {len(idle)} drives confirmed IDLE; outputs in {out.path}/"

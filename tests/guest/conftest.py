@@ -68,6 +68,8 @@ SCENARIO: dict[str, Any] = {
         "stop_timeout": 5.0,
         # the round trip start-up measures is the emulated machine's, hundreds of ms
         "delay_tolerance": None,
+        # its simulated drives fall seconds behind and repeat their frames (tested on the host)
+        "encoder_check": "off",
     },
     # Nor can its loop track: a run's end is judged on the wire here, the tracking on the host
     "limits": {"max_rms_error": None, "max_limited_share": 1.0},
