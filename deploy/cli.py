@@ -289,7 +289,7 @@ def _controller(args: argparse.Namespace) -> int:
         silent = [wheel for wheel, at in idle.items() if at is None]
         unconfirmed = f"; no IDLE heartbeat from {', '.join(silent)}" if silent else ""
         left = f"; {rolling}" if rolling else ""
-        print(f"stopped: {summary['stop_reason']}{unconfirmed}{left}", file=sys.stderr)
+        print(f"stopped: {summary['stop_reason']}{left}{unconfirmed}", file=sys.stderr)
         return 1
     if rolling and not args.part_of_run:  # else the run says it
         print(f"warning: {rolling}", file=sys.stderr)
