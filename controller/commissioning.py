@@ -59,7 +59,6 @@ class Commissioning:
         self._body = 0.0
         """The gyroscope's [rad]."""
         self._speeds: list[tuple[float, float, float, float]] = []
-        self.findings: list[str] = []
 
     @property
     def done(self) -> bool:

@@ -320,7 +320,7 @@ class ControllerNode:
         px, py, theta = self.odometry.update(self.bank.wheel_angles(), turn)
         measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
         v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
-        if self.running_steps == 0 or self._held is None:
+        if self._held is None:  # the first period, or the first after a pause
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
         if self.witness is not None:
             self._witnessed(t, measured)
