@@ -136,6 +136,10 @@ class _Client:
         return self.allowance >= 0
 
 
+UNBOUNDED = 1 << 62
+"""The line budget of the server's own thread: every line, as it arrives."""
+
+
 class OperatorServer:
     """The TCP transport: one thread multiplexes every client with a selector.
 
@@ -180,11 +184,8 @@ class OperatorServer:
     def _serve(self) -> None:
         while not self._stop.is_set():
             self._close_idle()
-            for key, _ in self.selector.select(timeout=0.1):
-                if key.fileobj is self.listener:
-                    self._accept()
-                else:
-                    self._read(self.clients[key.fileobj])  # type: ignore[index]
+            # A client an accept closed to make room may still be among the events: skipped.
+            self._serve_events(list(self.selector.select(timeout=0.1)), UNBOUNDED)
 
     def serve_until(self, deadline: float, budget: int = LINES_PER_PERIOD) -> None:
         """Serve clients from the caller's thread until monotonic ``deadline``: a real-time
