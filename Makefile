@@ -1,4 +1,5 @@
-# make test: a fresh .venv, the project with its test extras, ruff, mypy and pytest.
+# make test: the .venv (made once, again when pyproject.toml changes), the project with its test
+# extras, ruff, mypy and pytest.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -42,13 +43,12 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/mecanum-hil bench
 
-# Regenerate the README's scenario and sweep file references from the schemas.
+# Regenerate the scenario and sweep file references (docs/scenario-reference.md) from the schemas.
 reference: $(STAMP)
-	$(BIN)/python -c "import pathlib, re; from mecanum.reference import markdown_reference as m; p = pathlib.Path('README.md'); t = p.read_text(); b, e = '<!-- reference:begin -->\n', '<!-- reference:end -->'; p.write_text(t[: t.index(b) + len(b)] + m() + t[t.index(e) :])"
-	$(BIN)/python -c "import pathlib; from mecanum.reference import SWEEP_SECTIONS as s, markdown_reference as m; p = pathlib.Path('README.md'); t = p.read_text(); b, e = '<!-- sweep-reference:begin -->\n', '<!-- sweep-reference:end -->'; p.write_text(t[: t.index(b) + len(b)] + m(s) + t[t.index(e) :])"
+	$(BIN)/python docs/reference.py
 
-# Regenerate the README's measured tables and docs/figures/ from the code and the shipped scenarios
-# (docs/generate.py --list names the blocks; the campaigns take minutes).
+# Regenerate the measured tables of README.md and docs/*.md, and docs/figures/, from the code and
+# the shipped scenarios (docs/generate.py --list names the blocks; the campaigns take minutes).
 docs: $(STAMP)
 	$(BIN)/python docs/generate.py
 

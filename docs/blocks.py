@@ -1,4 +1,5 @@
-"""A README block: the runs it needs, how its table and its figures are made from them."""
+"""A generated block of README.md or a docs/ page: the runs it needs, how its table and its
+figures are made from them."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ def _no_jobs(figures: bool) -> list[Job]:
 
 @dataclass(frozen=True)
 class Block:
-    """A README block: the runs it needs, its table, and the figures it draws.
+    """A generated block: the runs it needs, its table, and the figures it draws.
 
     ``jobs(figures)`` may ask for more runs when the figures are drawn too; ``table`` gets the
     outcomes of the runs it asked for; ``draw`` the same (with their traces) and the folder to

@@ -1,17 +1,18 @@
-"""The README's measured tables and figures, regenerated from the code and the shipped scenarios.
+"""The documentation's measured tables and figures, regenerated from the code and the scenarios.
 
     .venv/bin/python docs/generate.py            # every block and figure (make docs)
     .venv/bin/python docs/generate.py NAME ...   # those blocks only
-    .venv/bin/python docs/generate.py --check    # exit 1 naming each block the README has stale
+    .venv/bin/python docs/generate.py --check    # exit 1 naming each block a page has stale
     .venv/bin/python docs/generate.py --print    # the tables on stdout, nothing written
     .venv/bin/python docs/generate.py --list     # the blocks, their cost and their figures
 
-Each block sits in README.md between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``. Its first
-line names the command that writes it. The cheap blocks (lockstep and offline runs, 20 s of
-runs in all) are held equal to the README by tests/test_readme.py, a tripwire for every block:
-the code that changes one of them changes them all. The others (the larger tables, and the
-campaigns, minutes each) are not run by the tests: their line says when they were last written
-and what that took, and stays as it is while a new run gives the same table.
+Each block sits in README.md or a docs/ page (whichever holds its markers) between
+``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``. Its first line names the command that
+writes it. The cheap blocks (lockstep and offline runs, 20 s of runs in all) are held equal to
+their pages by tests/test_readme.py, a tripwire for every block: the code that changes one of
+them changes them all. The others (the larger tables, and the campaigns, minutes each) are not
+run by the tests: their line says when they were last written and what that took, and stays as
+it is while a new run gives the same table.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ def stamp(seconds: float) -> str:
 
 
 def updated(text: str, block: Block, table: str, seconds: float) -> str:
-    """README ``text`` with ``block`` written; a campaign's stamp stays while its table does."""
+    """A page's ``text`` with ``block`` written; a campaign's stamp stays while its table does."""
     if block.cheap:
         return readme.replace(text, block.name, header(block) + table)
     old = readme.block(text, block.name)
@@ -157,7 +158,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             tables[block.name] = alone[block.name]
         if not block.cheap:  # written as soon as it is done: these take minutes
             sys.stderr.write(f"{block.name}: {took:.1f} s\n")
-        text = readme.README.read_text(encoding="utf-8")
+        page = readme.holder(block.name)
+        text = page.read_text(encoding="utf-8")
         if args.print:
             sys.stdout.write(f"{block.name}:\n{tables[block.name]}\n")
         elif args.check:
@@ -166,12 +168,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if current != fresh and (block.cheap or _table(text, block.name) != tables[block.name]):
                 stale.append(block.name)
                 sys.stdout.write(
-                    f"README.md: block {block.name} is stale: {COMMAND} {block.name}\n"
+                    f"{page.relative_to(ROOT)}: block {block.name} is stale: "
+                    f"{COMMAND} {block.name}\n"
                 )
         else:
-            readme.README.write_text(
-                updated(text, block, tables[block.name], took), encoding="utf-8"
-            )
+            page.write_text(updated(text, block, tables[block.name], took), encoding="utf-8")
     return 1 if stale else 0
 
 

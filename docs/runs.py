@@ -1,4 +1,4 @@
-"""The runs behind the README's tables: each one a job, run once, on worker processes.
+"""The runs behind the documentation's tables: each one a job, run once, on worker processes.
 
 A job is a scenario (a plain mapping) and how to run it: offline (``integrate``: the closed loop
 alone; ``simulate``: with the energy of the same run held dexterous), over the virtual bus in

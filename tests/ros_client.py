@@ -1,5 +1,5 @@
 """A ROS 2 user's program, as one would write it with rclpy: it knows the topic and service
-table of the README, not the stack's classes. The ROS tests run it in a process of its own.
+table of docs/ros2.md, not the stack's classes. The ROS tests run it in a process of its own.
 
 It subscribes to everything ``--ros`` publishes, prints ``ready``, calls the services given with
 ``--call NAME[=BOOL]@T`` once the odometry's stamps reach T [s], publishes ``--publish-sigma

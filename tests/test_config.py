@@ -255,10 +255,9 @@ def test_shortened_refuses_what_is_no_shorter_run(seconds, expected):
         config.shortened(config.validate(scenario_data()), seconds)
 
 
-def test_readme_reference_matches_the_schema():
+def test_the_scenario_reference_page_matches_the_schema():
+    from docs import readme
     from mecanum.reference import markdown_reference
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    begin, end = "<!-- reference:begin -->\n", "<!-- reference:end -->"
-    section = readme[readme.index(begin) + len(begin) : readme.index(end)]
-    assert section == markdown_reference(), "regenerate with: make reference"
+    assert readme.holder("reference") == ROOT / "docs" / "scenario-reference.md"
+    assert readme.read("reference") == markdown_reference(), "regenerate with: make reference"

@@ -133,13 +133,12 @@ def test_local_cluster_options_are_refused_with_a_scheduler(tmp_path, capsys):
     assert "--workers and --dashboard are for the local cluster" in capsys.readouterr().err
 
 
-def test_the_readme_sweep_reference_matches_the_schema():
+def test_the_sweep_reference_matches_the_schema():
+    from docs import readme
     from mecanum.reference import SWEEP_SECTIONS, markdown_reference
 
-    text = (ROOT / "README.md").read_text()
-    begin, end = "<!-- sweep-reference:begin -->\n", "<!-- sweep-reference:end -->"
-    section = text[text.index(begin) + len(begin) : text.index(end)]
-    assert section == markdown_reference(SWEEP_SECTIONS), "regenerate with: make reference"
+    expected = markdown_reference(SWEEP_SECTIONS)
+    assert readme.read("sweep-reference") == expected, "regenerate with: make reference"
 
 
 def test_the_example_sweeps_are_valid():

@@ -1,5 +1,5 @@
-"""The README's start-up figure on this host: seconds from ``mecanum-hil controller`` to its first
-frame on the bus.
+"""The start-up figure of docs/guest.md on this host: seconds from ``mecanum-hil controller``
+to its first frame on the bus.
 
 The host's kernel has no SocketCAN, so the bus is the simulated drives' own python-can-remote
 server (``firmware-sim --serve``) and a third client listens on it; the guest suite measures

@@ -1,4 +1,4 @@
-"""How the README's tables write a figure: the digits each kind of number needs."""
+"""How the documentation's tables write a figure: the digits each kind of number needs."""
 
 from __future__ import annotations
 

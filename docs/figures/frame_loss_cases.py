@@ -1,5 +1,5 @@
-"""The README's table of frame loss: every run tracks, or stops naming its cause, or says how far
-it went wrong.
+"""The table of frame loss (docs/faults.md): every run tracks, or stops naming its cause, or
+says how far it went wrong.
 
     .venv/bin/python docs/generate.py frame-loss
 

@@ -1,5 +1,5 @@
-"""The README's tables of the simulated robot: tracking on both plants, the modes' saving, the
-noise on the dynamic plant, and the energy of steady motion in each direction.
+"""The tables of the simulated robot (docs/plant.md): tracking on both plants, the modes'
+saving, the noise on the dynamic plant, and the energy of steady motion in each direction.
 
     .venv/bin/python docs/figures/plant_cases.py     # prints the first three
     .venv/bin/python docs/generate.py plant-tracking plant-saving plant-noise energy-direction
