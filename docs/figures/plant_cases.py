@@ -2,7 +2,8 @@
 saving, the noise on the dynamic plant, and the energy of steady motion in each direction.
 
     .venv/bin/python docs/figures/plant_cases.py     # prints the first three
-    .venv/bin/python docs/generate.py plant-tracking plant-saving plant-noise energy-direction
+    .venv/bin/python docs/generate.py plant-tracking plant-saving plant-noise energy-account
+    .venv/bin/python docs/generate.py energy-direction
 
 Lockstep runs of the shipped paper scenarios (config/circle.yaml, config/line.yaml): on the
 dynamic plant as shipped (with what identify measured on it) and on the kinematic plant (with
@@ -123,6 +124,24 @@ def noise_table() -> str:
     return "\n".join(lines)
 
 
+def account_table() -> str:
+    """Simulation 1's energy account on the dynamic plant, the drives' Get_Powers beside it."""
+    lines = [
+        "| `config/circle.yaml`, lockstep | drawn by the drives [J] | residual [J] "
+        "| integrated from Get_Powers [J] | against the account |",
+        "|---|---|---|---|---|",
+    ]
+    for noise in (True, False):
+        s = lockstep(shipped("circle"), noise=noise)
+        account, measured = s["energy_account"], s["energy_measured"]
+        lines.append(
+            f"| {'as shipped (its noise)' if noise else '`--no-noise`'} | "
+            f"{account['electrical']:.0f} | {account['residual']:.2f} | {measured:.0f} | "
+            f"{100 * (measured / account['electrical'] - 1):+.2f} % |"
+        )
+    return "\n".join(lines)
+
+
 def energy_direction(workers: int, figures: Path | None) -> tuple[str, list[str]]:
     """``mecanum-hil energy config/circle.yaml``'s table; its figure against the direction."""
     from deploy.tools.energy import (
@@ -170,6 +189,12 @@ BLOCKS = [
         "plant-noise",
         "the paper's noise on the dynamic plant",
         campaign=_alone(noise_table),
+        cheap=False,
+    ),
+    Block(
+        "energy-account",
+        "the dynamic plant's energy account, and what the drives reported",
+        campaign=_alone(account_table),
         cheap=False,
     ),
     Block(
