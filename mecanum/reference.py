@@ -1,4 +1,4 @@
-"""The scenario file reference, generated from the schema (the README embeds it)."""
+"""The scenario file reference, generated from the schema (docs/scenario-reference.md holds it)."""
 
 from __future__ import annotations
 
