@@ -41,6 +41,8 @@ from controller.setup import build_law, build_supervisor
 from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
 from controller.startup import Phase, Startup
 from controller.supervisor import ModeController
+from controller.torque_check import STALE as STALE_TORQUE
+from controller.torque_check import TorqueCheck
 from controller.trajectories import Reference, Sample, SigmaSchedule
 from controller.witness import Witness
 from mecanum import config
@@ -65,6 +67,9 @@ body's velocity (v1, v2) [m/s] as the encoders measure it (the forward kinematic
 measured wheel speeds, beside the extension's commanded v1, v2), and the node time the odometry
 pose refers to [s] (its newest encoder sample; older than the row when frames were lost)."""
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
+_IQ = Command.GET_IQ
+_TORQUE_STATES = frozenset(("commissioning", "running", "paused"))
+"""The states whose periods request Get_Iq for the torque check (NodeState values)."""
 log = logging.getLogger(__name__)
 
 
@@ -155,6 +160,16 @@ class ControllerNode:
             Commissioning(self.geometry, self.period) if scenario.controller.commissioning else None
         )
         """The slow motion before the run that checks the configuration against the IMU."""
+        self.torque_check: TorqueCheck | None = None
+        """The wheels' torques against the configured robot's (controller/torque_check.py)."""
+        self._polling_iq = False
+        """Whether each period requests Get_Iq by RTR (the drives send none of their own)."""
+        if scenario.controller.torque_check != "off":
+            nodes = [robot.node_id(w) for w in WHEELS]
+            self.torque_check = TorqueCheck(
+                scenario, lambda i: f"drive node {self.bank.label(nodes[i])}"
+            )
+            self._polling_iq = scenario.drive.iq_period == 0.0
         self.warnings: list[str] = []
         """What the checks that warn (rather than stop) said first."""
         self.warned_periods = 0
@@ -254,6 +269,8 @@ class ControllerNode:
         state = self.state
         if self.scenario.controller.encoder_polling and state is not NodeState.STOPPED:
             bank.request(_ENCODER_ESTIMATES, bank.drives, t)
+        if self._polling_iq and state.value in _TORQUE_STATES:
+            bank.request(_IQ, bank.drives, t)
         if state is NodeState.STOPPING:
             self._name_reboot(t)
             if self.shutdown.step(t):
@@ -300,6 +317,8 @@ class ControllerNode:
                 self.v1 = self.v2 = 0.0
                 self._held = None
                 self.limiter.reset()
+                if self.torque_check is not None:
+                    self.torque_check.reset()
                 self._joining = self.scenario.limits.enabled and self.scenario.limits.join
             self.state = NodeState.PAUSED
             self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
@@ -324,6 +343,8 @@ class ControllerNode:
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
         if self.witness is not None:
             self._witnessed(t, measured)
+        if self.torque_check is not None:
+            self._torqued(t, measured)
         sample = self._joined(self.reference(tau))
         x = [px, py, theta, self.v1, self.v2]
         compensation, law_time, law_sample = self.compensation, tau, sample
@@ -461,6 +482,30 @@ class ControllerNode:
         if self.scenario.controller.imu_on_fault == "stop":
             raise SafetyError(reason)
         if not self.warnings:  # the command that ran the node says it, at its end
+            log.info("%s", reason)
+            self.warnings.append(reason)
+        self.warned_periods += 1
+
+    def _torqued(self, t: float, speeds: tuple[float, float, float, float]) -> None:
+        """The wheels' torques against the configured robot's: wheels that fight each other
+        stop the robot (or warn, once: ``controller.torque_check``)."""
+        check = self.torque_check
+        assert check is not None
+        currents = []
+        for drive, _ in self._feedback:
+            if drive.iq_at is None or t - drive.iq_at > STALE_TORQUE:
+                check.reset()
+                return
+            currents.append(drive.iq)
+        reason = check.check(
+            speeds, check.torques((currents[0], currents[1], currents[2], currents[3]))
+        )
+        if reason is None:
+            return
+        if check.mode == "stop":
+            raise SafetyError(reason)
+        if not check.warned:  # the command that ran the node says it, at its end
+            check.warned = True
             log.info("%s", reason)
             self.warnings.append(reason)
         self.warned_periods += 1

@@ -384,6 +384,14 @@ class ControllerSettings(Section):
         "a drive whose encoder is inconsistent stops the robot, is warned of once, or is not "
         "checked.",
     )
+    torque_check: Literal["stop", "warn", "off"] = _field(
+        "stop",
+        "Each wheel's torque (the drives' Get_Iq, requested by RTR every period where "
+        "drive.iq_period is 0) against the torque the configured robot needs for the motion the "
+        "odometry reports (controller/torque_check.py): wheels that fight each other (a motor "
+        "turning against robot.directions) stop the robot, are warned of once, or are not "
+        "checked.",
+    )
     encoder_polling: bool = _field(
         False,
         "Request Get_Encoder_Estimates by RTR every period (drives whose cyclic encoder rate is "

@@ -147,6 +147,7 @@ def lying(faults, seed, commissioning):
     data["faults"] = faults
     data["robot"]["imu"] = {"seed": seed}
     data["controller"]["commissioning"] = commissioning
+    data["controller"]["torque_check"] = "off"  # the IMU's checks alone (the torques stop first)
     run = InProcessRun(config.validate(data), None, noise=False, operator=False)
     summary = run.run()
     rows = np.array(run.rows)

@@ -25,10 +25,16 @@ FAULT_AT = 3.0
 
 
 def lockstep(
-    name: str, seconds: float, faults: dict[str, Any] | None, seed: int | None, model: str
+    name: str,
+    seconds: float,
+    faults: dict[str, Any] | None,
+    seed: int | None,
+    model: str,
+    torque_check: str = "stop",
 ) -> InProcessRun:
     """A shipped scenario cut to ``seconds``, on ``model``, its noise seeded, run in lockstep."""
     data = config.shortened(config.load(CONFIG / f"{name}.yaml"), seconds).model_dump()
+    data["controller"]["torque_check"] = torque_check
     data["plant"]["model"] = model
     data["operator"]["enabled"] = False
     if data["noise"] is not None and seed is not None:
@@ -119,10 +125,11 @@ def test_a_frozen_frame_is_named_as_such(seed: int, model: str) -> None:
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_a_reversed_motor_turns_the_wheel_the_other_way_and_today_goes_unnamed(seed: int) -> None:
-    """Detection is the drive-model check's (issue 27, item 2): today the dynamic plant's run
+def test_a_reversed_motor_turns_the_wheel_the_other_way(seed: int) -> None:
+    """Without the torque check (tests/test_torque_check.py stops it) the dynamic plant's run
     completes with the robot metres off while its odometry follows the circle."""
-    run = lockstep("circle", 5.0, {"plant": {"reversed_wheel": "fr"}}, seed, "dynamic")
+    faults = {"plant": {"reversed_wheel": "fr"}}
+    run = lockstep("circle", 5.0, faults, seed, "dynamic", torque_check="off")
     assert run.controller.stop_reason is None
     assert odometry_off(run) > 1.0
     # The plant's wheel turns against its motor: the true wheel speed is minus what the drive's
