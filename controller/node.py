@@ -157,12 +157,16 @@ class ControllerNode:
             assert self.bank.imu is not None
             self.witness.view = self.bank.imu
         self.commissioning = (
-            Commissioning(self.geometry, self.period) if scenario.controller.commissioning else None
+            Commissioning(self.geometry, self.period, self.robot_limits)
+            if scenario.controller.commissioning
+            else None
         )
         """The slow motion before the run that checks the configuration against the IMU."""
         self.torque_check: TorqueCheck | None = None
         """The wheels' torques against the configured robot's (controller/torque_check.py)."""
         self._polling_iq = False
+        self._now = 0.0
+        """The period's time [s], for the torques' freshness."""
         """Whether each period requests Get_Iq by RTR (the drives send none of their own)."""
         if scenario.controller.torque_check != "off":
             nodes = [robot.node_id(w) for w in WHEELS]
@@ -436,11 +440,18 @@ class ControllerNode:
     def _commission(self, t: float) -> None:
         """One period of the commissioning motion (controller/commissioning.py)."""
         program, witness = self.commissioning, self.witness
-        assert program is not None and witness is not None
+        assert program is not None
         self._track_coasting()
         fl, fr, rr, rl = self.bank.wheel_speeds()
-        witness.check(t, (fl, fr, rr, rl))  # the segments' ends judge: the motion is slow
-        verdict = program.observe(t, (fl, fr, rr, rl), witness.yaw_rate)
+        gyro = None
+        if witness is not None:
+            witness.check(t, (fl, fr, rr, rl))  # the segments' ends judge: the motion is slow
+            gyro = witness.yaw_rate
+        torques = None
+        if self.torque_check is not None:
+            self._torqued(t, (fl, fr, rr, rl))  # wheels that fight: a reversed motor
+            torques = self._torques()
+        verdict = program.observe(t, (fl, fr, rr, rl), gyro, torques)
         if verdict is not None:
             raise SafetyError(verdict.removeprefix("commissioning: "))
         if program.done:
@@ -491,15 +502,8 @@ class ControllerNode:
         stop the robot (or warn, once: ``controller.torque_check``)."""
         check = self.torque_check
         assert check is not None
-        currents = []
-        for drive, _ in self._feedback:
-            if drive.iq_at is None or t - drive.iq_at > STALE_TORQUE:
-                check.reset()
-                return
-            currents.append(drive.iq)
-        reason = check.check(
-            speeds, check.torques((currents[0], currents[1], currents[2], currents[3]))
-        )
+        self._now = t
+        reason = check.check(speeds, self._torques())
         if reason is None:
             return
         if check.mode == "stop":
@@ -509,6 +513,17 @@ class ControllerNode:
             log.info("%s", reason)
             self.warnings.append(reason)
         self.warned_periods += 1
+
+    def _torques(self) -> tuple[float, float, float, float] | None:
+        """The wheels' torques [Nm] from the drives' last Get_Iq, None where one is stale."""
+        check, t = self.torque_check, self._now
+        assert check is not None
+        currents = []
+        for drive, _ in self._feedback:
+            if drive.iq_at is None or t - drive.iq_at > STALE_TORQUE:
+                return None
+            currents.append(drive.iq)
+        return check.torques((currents[0], currents[1], currents[2], currents[3]))
 
     def _track_coasting(self) -> None:
         """The odometry from the drives' first encoder readings on: a robot that starts moving

@@ -12,6 +12,14 @@ than the wheels' twist says, and only a sensor on the body sees it. Each period:
   accelerometer's offset then costs offset x TAU); beyond ``controller.imu_slip_limit`` of
   difference the wheels and the body do not move alike: a shared slip.
 
+- **the heading over LONG_WINDOW**: a disagreement too slow for the half second (a radius or
+  track a few per cent off turns the wheels' heading that share of the body's, a few mrad a
+  second on a slow turn) adds up over LONG_WINDOW: beyond ``controller.imu_heading_limit`` (the
+  transients' allowance, as over the half second) plus what the gyroscope's offset left after
+  the estimate at rest can make over the window (BIAS_SIGMAS times the estimate's standard
+  deviation, its noise density over the root of the time at rest, times LONG_WINDOW), the
+  heading drifts: its likely cause the ratio of the two turns.
+
 While the heading they disagree by is beyond half its limit the odometry takes its heading from
 the gyroscope (``turn``): its drift is then the offset's left times that time.
 
@@ -37,6 +45,10 @@ Speeds = tuple[float, float, float, float]
 """Wheel speeds (FL, FR, RR, RL) [rad/s]."""
 WINDOW = 0.5
 """The time the heading disagreement counts over [s]."""
+LONG_WINDOW = 5.0
+"""The time the slow heading disagreement counts over [s]."""
+BIAS_SIGMAS = 3.0
+"""Standard deviations of the offset's estimate at rest that the slow check allows [-]."""
 TAU = 1.0
 """How fast the IMU's velocity is drawn toward the wheels' [s]."""
 STALE = 0.1
@@ -112,6 +124,14 @@ class Witness:
         size = max(1, round(WINDOW / self.period))
         self._window: deque[tuple[float, float, Speeds]] = deque(maxlen=size)
         """(the wheels' yaw rate, the gyroscope's [rad/s], the wheel speeds) per period."""
+        self._long: deque[tuple[float, float]] = deque(
+            maxlen=max(1, round(LONG_WINDOW / self.period))
+        )
+        """(the wheels' yaw rate, the gyroscope's [rad/s]) per period over LONG_WINDOW."""
+        self._long_drift = 0.0
+        """Their difference's integral over ``_long`` [rad]."""
+        self.worst_slow_heading = 0.0
+        """The largest slow disagreement beyond its slack [rad]."""
         self._velocity: tuple[float, float] | None = None
         self._gyro = 0.0
         self.yaw_rate: float | None = None
@@ -183,6 +203,7 @@ class Witness:
         slack = LAG * abs(window[-1][1] - window[0][1]) + unknown * self.imu.gyro_offset * WINDOW
         drift = math.copysign(max(0.0, abs(drift) - slack), drift)
         self.worst_heading = max(self.worst_heading, abs(drift))
+        slow = self._slow(w_wheels, gyro, unknown)
         # the wheels slip where the heading they disagree by is beyond half its limit: the
         # odometry then takes its heading from the gyroscope
         self.slipping = abs(drift) > 0.5 * (self.heading_limit or FUSE)
@@ -206,6 +227,8 @@ class Witness:
             and len(window) == window.maxlen
         ):
             return self._heading_reason()
+        if self.heading_limit is not None and slow is not None:
+            return slow
         if self.slip_limit is not None and apart > self.slip_limit:
             head = (
                 f"the IMU and the wheels disagree: the body moves {1000 * apart:.0f} mm/s apart "
@@ -224,6 +247,42 @@ class Witness:
                 )
             return f"{head}: the wheels slip together (a low-friction patch, a push)"
         return None
+
+    def _slow(self, wheels: float, gyro: float, unknown: float) -> str | None:
+        """The slow check's reason once the long window is full and beyond its bound, or None."""
+        window, h = self._long, self.period
+        if len(window) == window.maxlen:
+            old_wheels, old_gyro = window[0]
+            self._long_drift -= (old_wheels - old_gyro) * h
+        window.append((wheels, gyro))
+        self._long_drift += (wheels - gyro) * h
+        if len(window) < window.maxlen or self.heading_limit is None:  # type: ignore[operator]
+            return None
+        imu = self.imu
+        rest = self._rest.count * h
+        left = BIAS_SIGMAS * imu.gyro_noise_density / math.sqrt(rest) if rest > 0 else 0.0
+        left += unknown * imu.gyro_offset
+        span = len(window) * h
+        slack = LAG * abs(window[-1][1] - window[0][1]) + left * span
+        beyond = abs(self._long_drift) - slack
+        self.worst_slow_heading = max(self.worst_slow_heading, beyond)
+        if beyond <= self.heading_limit:
+            return None
+        turned = sum(a for a, _ in window) * h
+        body = sum(b for _, b in window) * h
+        head = (
+            f"the IMU and the wheels disagree slowly: the wheels turned the robot {turned:.3f} "
+            f"rad in {span:g} s, the gyroscope {body:.3f} rad, {abs(self._long_drift):.3f} rad "
+            f"apart (controller.imu_heading_limit {self.heading_limit:g} rad beyond the "
+            f"gyroscope's offset left times the time, {slack:.3f} rad)"
+        )
+        if body * turned > 0.0 and RATIO[0] < turned / body < RATIO[1]:
+            return (
+                f"{head}: the wheels' turn is {turned / body:.3f} times the body's (robot."
+                "wheel_radius, robot.gear_ratio or the track robot.half_length + half_width a "
+                "little off?)"
+            )
+        return f"{head}: the wheels slip"
 
     def turn(self) -> float | None:
         """The heading's increment over a period from the gyroscope [rad] while the wheels
@@ -290,6 +349,7 @@ class Witness:
             "gyro_offset": self.gyro_offset,
             "accel_offset": list(self.accel_offset),
             "heading_disagreement": self.worst_heading,
+            "slow_heading_disagreement": self.worst_slow_heading,
             "velocity_disagreement": self.worst_velocity,
             "heading": self.heading,
             "gyro_heading_periods": self.gyro_periods,

@@ -346,8 +346,9 @@ class ControllerSettings(Section):
     commissioning: bool = _field(
         False,
         "Before the run, drive forward slowly, stop, turn slowly (about 7 cm and 0.3 rad) and "
-        "check the wheels against robot.imu: a reversed motor or a wrong wheel radius is found "
-        "before the robot goes far (needs robot.imu).",
+        "check the wheels against robot.imu, or without one the forward acceleration's torque "
+        "against the configured robot's (controller.torque_check): a reversed motor or a wrong "
+        "wheel radius is found before the robot goes far.",
     )
     delay_tolerance: Real | None = _field(
         0.025,
@@ -990,9 +991,11 @@ class Scenario(Section):
 
     @model_validator(mode="after")
     def _commissioning_has_a_witness(self) -> Scenario:
-        if self.controller.commissioning and self.robot.imu is None:
+        settings = self.controller
+        if settings.commissioning and self.robot.imu is None and settings.torque_check == "off":
             raise ValueError(
-                "controller.commissioning checks the wheels against the robot's IMU: set robot.imu"
+                "controller.commissioning checks the wheels against the robot's IMU or their "
+                "torques: set robot.imu, or controller.torque_check to stop or warn"
             )
         return self
 
