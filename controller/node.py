@@ -520,7 +520,7 @@ class ControllerNode:
         assert check is not None
         currents = []
         for drive, _ in self._feedback:
-            if drive.iq_at is None or t - drive.iq_at > STALE_TORQUE:
+            if drive.iq_at is None or t - drive.iq_at > max(STALE_TORQUE, 2.5 * self.period):
                 return None
             currents.append(drive.iq)
         return check.torques((currents[0], currents[1], currents[2], currents[3]))

@@ -15,13 +15,17 @@ each wheel's mean torque residual R_i [Nm].
 
 A rigid robot's four wheels can push it only along three directions: the fourth, the kernel
 of the kinematics n = (1, 1, -1, -1) / 2 (FL, FR, RR, RL), is the wheels working against
-each other, which the floor takes. The sharing puts nothing there; the friction's signs can
-put up to half the sum of its Coulomb terms there (``limit``: the whole modelled friction
-taken as unknown, its signs the worst). A motor turning against ``robot.directions`` drives
-its wheel the other way from what its encoder and the other three say: the four fight, and
-n . R reaches the grip (about 1.4 N m on the shipped robot against a limit of 0.36 N m).
-Measured over 10 seeds of the shipped circle and line on both plants, n . R stays within
-0.06 N m without a fault.
+each other, which the floor takes. The sharing puts nothing there; a friction the model does
+not hold can put up to half the sum of its magnitudes there, its signs the worst. The rollers'
+losses are not in the model and are of the modelled friction's size (the shipped circle's
+residual at constant speed, 0.28 N m a wheel beside 0.18 modelled), so the limit takes the
+unknown friction as UNKNOWN_FRICTION times the modelled, Coulomb and viscous at the window's
+mean speeds: sum_i (C_i + b |Omega_i|), 0.72 N m at low speed on the shipped robot, 1.2 N m at
+50 rad/s. A motor turning against ``robot.directions`` drives its wheel the other way from what
+its encoder and the other three say: the four fight, and n . R reaches the grip (1.4-2.7 N m on
+the shipped robot). Without a fault the shipped circle and line with their noise stay within
+0.2 N m on both plants (tests/test_torque_quiet.py), a circle at 2 m/s, its wheels clipped at
+50 rad/s, within 0.42 N m.
 
 The fighting wheel is the one the rest of the residual points to: a reversed wheel j pushes
 the body with twice its force against the other three, which shows in R less its kernel part
@@ -59,10 +63,13 @@ a fault's (the grip reached within a tenth of a second) within half a second."""
 CONFIRMATIONS = 3
 """Periods in a row beyond the limit that name the fault."""
 STALE = 0.05
-"""A torque older than this is not used [s]: the window starts over."""
+"""A torque older than this (or than 2.5 periods: a polled one answers the period before) is not
+used [s]: the window starts over."""
 SMOOTHING = 0.5
 """The wheel speed over which the modelled Coulomb friction reaches its full value [rad/s]:
 sgn(Omega) taken as tanh(Omega / SMOOTHING)."""
+UNKNOWN_FRICTION = 2.0
+"""The friction the limit allows for, as a multiple of the modelled one's magnitude [-]."""
 NAMED = 1.5
 """How much the fighting wheel's residual must exceed every other's to be named [-]."""
 KERNEL = (0.5, 0.5, -0.5, -0.5)
@@ -95,8 +102,9 @@ class TorqueCheck:
             scenario.drive.torque_constant * robot.gear_ratio * robot.direction(w) for w in WHEELS
         )
         """Wheel torque [Nm] per motor current [A] (Kt, the gear, the wheel's direction)."""
-        self.limit = 0.5 * sum(self.limits.coulomb)
-        """The kernel torque the friction's signs can make at the worst [Nm]."""
+        self.limit = UNKNOWN_FRICTION * 0.5 * sum(self.limits.coulomb)
+        """The kernel torque an unknown friction can make at the worst, at the last window's
+        speeds [Nm] (at rest until the first)."""
         self._window: deque[_Sample] = deque(maxlen=max(2, round(WINDOW / self.period) + 1))
         self._beyond = 0
         self.worst = 0.0
@@ -131,6 +139,7 @@ class TorqueCheck:
             return None
         self.checked += 1
         residual = self.residual()
+        self.limit = self._limit()
         kernel = sum(n * x for n, x in zip(KERNEL, residual, strict=True))
         self.worst = max(self.worst, abs(kernel))
         if abs(kernel) <= self.limit:
@@ -140,6 +149,16 @@ class TorqueCheck:
         if self._beyond < CONFIRMATIONS:
             return None
         return self._reason(residual, kernel)
+
+    def _limit(self) -> float:
+        """UNKNOWN_FRICTION times half the modelled friction's magnitudes at the window's mean
+        speeds [Nm]."""
+        limits, window = self.limits, self._window
+        total = 0.0
+        for i in range(4):
+            mean = sum(abs(sample.speeds[i]) for sample in window) / len(window)
+            total += limits.coulomb[i] + limits.viscous * mean
+        return UNKNOWN_FRICTION * 0.5 * total
 
     def residual(self) -> list[float]:
         """Each wheel's measured torque less the configured robot's over the window [Nm]."""
@@ -178,7 +197,7 @@ class TorqueCheck:
         order = sorted(range(4), key=lambda i: -abs(rest[i]))
         head = (
             f"the wheels' torques fight each other: {kernel:+.2f} N m pushes no body motion "
-            f"over {WINDOW:g} s (the configured friction explains {self.limit:.2f} N m at most)"
+            f"over {WINDOW:g} s (an unknown friction explains {self.limit:.2f} N m at most)"
         )
         if abs(rest[order[0]]) < NAMED * abs(rest[order[1]]):
             return (

@@ -92,7 +92,10 @@ def test_with_rtr_polling_the_run_completes_against_slow_drives(tmp_path):
 
 
 def test_every_axis_state_is_understood_and_other_tools_traffic_is_foreign():
-    run = InProcessRun(scenario(), None, noise=False, operator=False)
+    # the torque check's own Get_Iq polls off: the tool's frame is the drive's last
+    run = InProcessRun(
+        scenario(controller={"torque_check": "off"}), None, noise=False, operator=False
+    )
     tool = open_bus("virtual", run.channel)
     try:
         run_until(run, lambda: run.controller.state is NodeState.RUNNING)

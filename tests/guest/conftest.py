@@ -70,6 +70,8 @@ SCENARIO: dict[str, Any] = {
         "delay_tolerance": None,
         # its simulated drives fall seconds behind and repeat their frames (tested on the host)
         "encoder_check": "off",
+        # nor the torques' Get_Iq polls, 8 frames more a period (tested on the host)
+        "torque_check": "off",
     },
     # Nor can its loop track: a run's end is judged on the wire here, the tracking on the host
     "limits": {"max_rms_error": None, "max_limited_share": 1.0},
