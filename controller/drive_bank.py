@@ -176,6 +176,8 @@ class DriveBank:
         """(node ID, motor [rev/s] per wheel [rad/s]) in wheel order."""
         self.speed_bound = 2.0 * scenario.drive.vel_limit
         """The fastest encoder velocity a drive can report [rev/s]; beyond it a frame is damaged."""
+        self.current_bound = 2.0 * scenario.drive.current_limit
+        """The largest Iq a drive can report [A]; beyond it a frame is damaged."""
         self._count = 1.0 / scenario.drive.counts_per_rev
         self.period = scenario.period
         self._send_timeout = SEND_WAIT * self.period
@@ -305,8 +307,12 @@ class DriveBank:
                     drive.bus_voltage = signals["Bus_Voltage"]
                 if not self.energy.measure(drive, command, signals, t):
                     counters.foreign_frames[_FOREIGN_KIND[command]] += 1
-            elif command is _IQ:  # the joint's effort (--ros)
-                drive.iq_at, drive.iq = t, signals["Iq_Measured"]
+            elif command is _IQ:  # the joint's effort (--ros), the torque check's torque
+                iq = signals["Iq_Measured"]
+                if not abs(iq) <= self.current_bound:  # NaN too: a damaged frame
+                    counters.bad_frames["implausible"] += 1
+                    continue
+                drive.iq_at, drive.iq = t, iq
             elif command is _TEMPERATURE:  # the drive's diagnostics (--ros)
                 drive.temperature_at = t
                 drive.fet_temperature = signals["FET_Temperature"]

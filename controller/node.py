@@ -274,7 +274,10 @@ class ControllerNode:
         if self.scenario.controller.encoder_polling and state is not NodeState.STOPPED:
             bank.request(_ENCODER_ESTIMATES, bank.drives, t)
         if self._polling_iq and state.value in _TORQUE_STATES:
-            bank.request(_IQ, bank.drives, t)
+            try:
+                bank.request(_IQ, bank.drives, t)
+            except SafetyError as exc:  # the bus refused it: as a refused command
+                return self.safe_stop(str(exc), t)
         if state is NodeState.STOPPING:
             self._name_reboot(t)
             if self.shutdown.step(t):
