@@ -346,8 +346,9 @@ class ControllerSettings(Section):
     commissioning: bool = _field(
         False,
         "Before the run, drive forward slowly, stop, turn slowly (about 7 cm and 0.3 rad) and "
-        "check the wheels against robot.imu: a reversed motor or a wrong wheel radius is found "
-        "before the robot goes far (needs robot.imu).",
+        "check the wheels against robot.imu, or without one the forward acceleration's torque "
+        "against the configured robot's (controller.torque_check): a reversed motor or a wrong "
+        "wheel radius is found before the robot goes far.",
     )
     delay_tolerance: Real | None = _field(
         0.025,
@@ -382,6 +383,14 @@ class ControllerSettings(Section):
         "Each drive's reported position against the integral of its reported velocity, and "
         "frames repeated unchanged while the wheel should move (controller/encoder_check.py): "
         "a drive whose encoder is inconsistent stops the robot, is warned of once, or is not "
+        "checked.",
+    )
+    torque_check: Literal["stop", "warn", "off"] = _field(
+        "stop",
+        "Each wheel's torque (the drives' Get_Iq, requested by RTR every period where "
+        "drive.iq_period is 0) against the torque the configured robot needs for the motion the "
+        "odometry reports (controller/torque_check.py): wheels that fight each other (a motor "
+        "turning against robot.directions) stop the robot, are warned of once, or are not "
         "checked.",
     )
     encoder_polling: bool = _field(
@@ -982,9 +991,11 @@ class Scenario(Section):
 
     @model_validator(mode="after")
     def _commissioning_has_a_witness(self) -> Scenario:
-        if self.controller.commissioning and self.robot.imu is None:
+        settings = self.controller
+        if settings.commissioning and self.robot.imu is None and settings.torque_check == "off":
             raise ValueError(
-                "controller.commissioning checks the wheels against the robot's IMU: set robot.imu"
+                "controller.commissioning checks the wheels against the robot's IMU or their "
+                "torques: set robot.imu, or controller.torque_check to stop or warn"
             )
         return self
 
