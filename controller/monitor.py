@@ -8,7 +8,11 @@ other than closed loop. The wheel watch compares each wheel's measured speed wit
 drive model (controller/drive_model.py, the drives' measured lag and ramp) predicts from the
 commands sent: a drive armed in another control mode, a wheel held by a fault, another host
 commanding the drive, all look alike from here, as a wheel that stays away from its model for
-``controller.watch_periods`` periods by more than ``controller.watch_speed_error``. Each
+``controller.watch_periods`` periods by more than ``controller.watch_speed_error``. A scenario
+whose robot is disturbed (its ``noise``: the paper's noise on u, whose integral moves the body's
+velocity off the commanded one) moves all four wheels off their models as one body twist that
+drifts without bound but no faster than the noise: the watch follows that twist at the noise's
+bounded rate and counts only the departure it leaves (:class:`Disturbance`). Each
 drive's encoder is checked against itself (controller/encoder_check.py): its position must
 follow the integral of its velocity, and its frames must not repeat while the wheel moves.
 """
@@ -20,8 +24,15 @@ from collections import deque
 from collections.abc import Sequence
 
 from controller.drive_bank import DriveBank, state_name
-from mecanum.kinematics import WHEELS
+from mecanum import config
+from mecanum.kinematics import WHEELS, forward, inverse
+from mecanum.noise import stationary_std
 from mecanum.protocol import AxisState, error_names
+
+NOISE_SIGMAS = 5.0
+"""How many of the noise's standard deviations bound its size [-]: each component of n is a
+Gaussian process of correlation time 1/k (10 s for the paper's k), so a run of minutes draws a
+few dozen independent values; 5 sigma is exceeded once in 1.7 million."""
 
 
 def fault(bank: DriveBank, t: float) -> str | None:
@@ -51,12 +62,57 @@ def fault(bank: DriveBank, t: float) -> str | None:
     return None
 
 
+class Disturbance:
+    """The body velocity the scenario's noise has added to the commanded one, as the wheels'
+    common departure from their models shows it.
+
+    The noise n on u = (v1', v2', theta'') moves the body's velocity by its integral (v1, v2)
+    and the yaw rate by n3 itself (mecanum/noise.py, ``VelocityDisturbance``). The integral is a
+    random walk (its spread grows as the square root of time: 0.37 m/s after 8 s for the
+    paper's q = 0.4, k = 0.1 sampled at 1 ms), so no bound on the departure holds for a whole
+    run; but it moves no faster than n, whose size is bounded by ``NOISE_SIGMAS`` times its
+    stationary deviation (0.028 m/s^2 for the paper's). The estimate follows the wheels' common
+    departure (its twist, the forward kinematics of the four) no faster than that bound, so a
+    wheel that leaves its model at once (held, loose, another control mode) is not followed:
+    in the watch's 25 periods the estimate moves 0.035 m/s, 0.7 rad/s at the paper's wheel,
+    against the watch's 4 rad/s. n3 is not followed: it is bounded, not integrated (5 sigma:
+    0.14 rad/s, 1 rad/s at a wheel of the paper's robot), and counts against the bound. Without
+    noise the estimate stays zero and the watch is as before."""
+
+    def __init__(self, scenario: config.Scenario, period: float) -> None:
+        noise = scenario.noise
+        sigma = 0.0
+        if noise is not None:
+            sigma = stationary_std(noise.q, noise.k, noise.model, noise.step)
+        self.step = NOISE_SIGMAS * sigma * period
+        """The most the noise moves the body's velocity in one period [m/s]."""
+        self.geometry = scenario.robot.geometry
+        self.velocity = (0.0, 0.0)
+        """The body velocity (v1, v2) the noise is taken to have added [m/s]."""
+
+    def left(self, offsets: Sequence[float]) -> Sequence[float]:
+        """The wheels' departures from their models [rad/s] less what the estimate, moved
+        toward their common twist by one period's step, explains."""
+        step = self.step
+        if step == 0.0:
+            return offsets
+        d1, d2, _ = forward(self.geometry, *offsets)
+        e1, e2 = self.velocity
+        e1 += max(-step, min(step, d1 - e1))
+        e2 += max(-step, min(step, d2 - e2))
+        self.velocity = (e1, e2)
+        explained = inverse(self.geometry, e1, e2, 0.0)
+        return [o - e for o, e in zip(offsets, explained, strict=True)]
+
+
 class WheelWatch:
-    """Counts, per wheel, the periods in a row its speed stays away from the model's."""
+    """Counts, per wheel, the periods in a row its speed stays away from the model's (less the
+    departure the scenario's noise explains: :class:`Disturbance`)."""
 
     def __init__(self, bank: DriveBank) -> None:
         settings = bank.scenario.controller
         self.bank = bank
+        self.disturbance = Disturbance(bank.scenario, bank.period)
         self.bound = settings.watch_speed_error
         self.periods = settings.watch_periods
         self.counts = [0] * len(WHEELS)
@@ -70,6 +126,7 @@ class WheelWatch:
         ``offsets`` [rad/s]; the reason to stop, or None."""
         if self.bound is None:
             return None
+        offsets = self.disturbance.left(offsets)
         self._measured, self._offsets = measured, offsets
         for i, offset in enumerate(offsets):
             size = abs(offset)

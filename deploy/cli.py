@@ -400,6 +400,44 @@ def _faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seed_count(text: str) -> int:
+    """--seeds: a whole number of seeds, 1 to 1000."""
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a whole number") from None
+    if not 1 <= count <= 1000:
+        raise argparse.ArgumentTypeError(f"{count}: from 1 to 1000 seeds")
+    return count
+
+
+def _false_alarms(args: argparse.Namespace) -> int:
+    from deploy.tools.false_alarms import format_sweep, sweep
+
+    scenario = _scenario(args)
+    name = Path(args.config).name
+
+    def progress(case: str) -> None:
+        print(f"false-alarms {name}: {case}", file=sys.stderr)
+
+    cases = sweep(scenario, args.seeds, None, progress)
+    print(format_sweep(cases))
+    rows = [
+        {
+            "plant": c.plant,
+            "seed": c.seed,
+            "imu": c.imu,
+            "ended_by": c.run.ended_by,
+            "stop_reason": c.run.stop_reason,
+            "warnings": list(c.run.warnings),
+            "margins": c.run.margins,
+        }
+        for c in cases
+    ]
+    _write_json(args.json, rows)
+    return int(any(c.run.fired for c in cases))
+
+
 def _speeds(text: str) -> tuple[float, ...]:
     """--speeds: positive numbers separated by commas."""
     try:
@@ -797,6 +835,19 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
     faults.add_argument("--json", help="also write the rows to this file")
     faults.set_defaults(handler=_faults)
+
+    quiet = commands.add_parser(
+        "false-alarms",
+        help="each check's margin where nothing is wrong: the scenario with its noise over "
+        "seeds, on both plants, with and without robot.imu (lockstep)",
+    )
+    quiet.add_argument("config", help=CONFIG_HELP)
+    quiet.add_argument(
+        "--seeds", type=_seed_count, default=20, help="seeds of the noise and the IMU"
+    )
+    quiet.add_argument("--duration", **DURATION_OPTION)
+    quiet.add_argument("--json", help="also write the runs to this file")
+    quiet.set_defaults(handler=_false_alarms)
 
     energy = commands.add_parser(
         "energy",
