@@ -393,6 +393,8 @@ def _compare(args: argparse.Namespace) -> int:
 def _faults(args: argparse.Namespace) -> int:
     from deploy.tools.fault_table import fault_table, format_fault_table
 
+    if args.seeds is not None:
+        return _detections(args)
     scenario = config.load(args.config)
     rows = fault_table(scenario, args.seed)
     print(format_fault_table(rows))
@@ -436,6 +438,35 @@ def _false_alarms(args: argparse.Namespace) -> int:
     ]
     _write_json(args.json, rows)
     return int(any(c.run.fired for c in cases))
+
+
+def _detections(args: argparse.Namespace) -> int:
+    """faults --seeds: each fault over seeds, with and without the IMU, and target 8's misses."""
+    from dataclasses import asdict
+
+    from deploy.tools.fault_table import (
+        detection_table,
+        format_detection_table,
+        on_the_path,
+        target_misses,
+    )
+
+    scenario = on_the_path(_scenario(args))
+    name = Path(args.config).name
+
+    def progress(case: str) -> None:
+        print(f"faults {name}: {case}", file=sys.stderr)
+
+    found: dict[str, object] = {}
+    for imu in {"no": (False,), "yes": (True,), "both": (False, True)}[args.imu]:
+        table = detection_table(scenario, range(args.seeds), imu, progress)
+        print(format_detection_table(table, imu))
+        for fault, runs in table.items():
+            for miss in target_misses(fault, runs):
+                print(f"target missed{' (IMU)' if imu else ''}: {miss}")
+        found["imu" if imu else "no_imu"] = {k: [asdict(r) for r in v] for k, v in table.items()}
+    _write_json(args.json, found)
+    return 0
 
 
 def _speeds(text: str) -> tuple[float, ...]:
@@ -834,6 +865,18 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("config", help=CONFIG_HELP)
     faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
     faults.add_argument("--json", help="also write the rows to this file")
+    faults.add_argument(
+        "--seeds",
+        type=_seed_count,
+        default=None,
+        help="the detection table instead: the drives' and the robot's faults over this many "
+        "seeds with the scenario's noise, started on its path, the faults from half its "
+        "duration (--duration)",
+    )
+    faults.add_argument(
+        "--imu", choices=("no", "yes", "both"), default="both", help="with --seeds: robot.imu"
+    )
+    faults.add_argument("--duration", **DURATION_OPTION)
     faults.set_defaults(handler=_faults)
 
     quiet = commands.add_parser(

@@ -1,14 +1,17 @@
 """No check fires where nothing is wrong: the shipped scenarios with their noise, seeded, on
-both plants, with and without ``robot.imu``, in lockstep (deploy/tools/false_alarms.py); and
-the wheel watch's allowance for the noise (controller/monitor.py, ``Disturbance``) follows a
-common drift, not one wheel."""
+both plants, with and without ``robot.imu``, in lockstep (deploy/tools/false_alarms.py); the
+wheel watch's allowance for the noise (controller/monitor.py, ``Disturbance``) follows a
+common drift, not one wheel; and the detection table's judgement of issue 27's target 8
+(deploy/tools/fault_table.py)."""
 
 from __future__ import annotations
 
 import pytest
 
 from controller.monitor import NOISE_SIGMAS, Disturbance
+from deploy.tools import fault_table
 from deploy.tools.false_alarms import quiet_run, scenario_for
+from deploy.tools.fault_table import Detection, detection_cases, on_the_path, target_misses
 from mecanum import config
 from mecanum.kinematics import inverse
 from mecanum.noise import stationary_std
@@ -80,3 +83,35 @@ def test_without_noise_the_watch_counts_the_departures_as_they_are() -> None:
     allowance = Disturbance(scenario, scenario.period)
     offsets = [1.0, -2.0, 3.0, 0.5]
     assert allowance.step == 0.0 and list(allowance.left(offsets)) == offsets
+
+
+# -- the detection table (deploy/tools/fault_table.py) --------------------------------------
+def detection(**figures: object) -> Detection:
+    values: dict[str, object] = {
+        "seed": 0, "ended_by": "completed", "action": "-", "reason": None, "right": None,
+        "delay": None, "off_path": 0.005, "off_path_free": 0.004, "after_stop": 0.0,
+        "speed_at_end": 1.2,
+    }  # fmt: skip
+    values.update(figures)
+    return Detection(**values)  # type: ignore[arg-type]
+
+
+def test_target_8_is_missed_by_a_late_or_wrong_stop_and_by_a_run_that_drifts_unstopped() -> None:
+    assert target_misses("f", [detection()]) == []
+    assert target_misses("f", [detection(off_path=0.017)]) == []  # 2 x 4 mm + 1 cm = 18 mm
+    assert len(target_misses("f", [detection(off_path=0.019)])) == 1
+    assert len(target_misses("f", [detection(action="warn", off_path=0.05)])) == 1
+    stopped = {"ended_by": "stopped", "action": "stop", "reason": "x", "off_path": 0.3}
+    assert target_misses("f", [detection(**stopped, right=True, delay=0.4)]) == []
+    assert len(target_misses("f", [detection(**stopped, right=True, delay=0.6)])) == 1
+    assert len(target_misses("f", [detection(**stopped, right=False, delay=0.1)])) == 1
+
+
+def test_a_frozen_encoder_on_the_path_is_detected_at_once_and_named() -> None:
+    scenario = on_the_path(config.shortened(paper(), 4.0))
+    case = detection_cases(scenario)["fr encoder position frozen at 2 s"]
+    _, free, _ = fault_table._trace(fault_table._with_faults(scenario, None, 1, False))
+    run = fault_table.detect(scenario, case, 1, False, free)
+    assert run.action == "stop" and run.right, run.reason
+    assert run.delay is not None and run.delay < 0.5
+    assert run.off_path < 2 * run.off_path_free + 0.01
