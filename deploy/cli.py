@@ -393,10 +393,79 @@ def _compare(args: argparse.Namespace) -> int:
 def _faults(args: argparse.Namespace) -> int:
     from deploy.tools.fault_table import fault_table, format_fault_table
 
+    if args.seeds is not None:
+        return _detections(args)
     scenario = config.load(args.config)
     rows = fault_table(scenario, args.seed)
     print(format_fault_table(rows))
     _write_json(args.json, rows)
+    return 0
+
+
+def _seed_count(text: str) -> int:
+    """--seeds: a whole number of seeds, 1 to 1000."""
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a whole number") from None
+    if not 1 <= count <= 1000:
+        raise argparse.ArgumentTypeError(f"{count}: from 1 to 1000 seeds")
+    return count
+
+
+def _false_alarms(args: argparse.Namespace) -> int:
+    from deploy.tools.false_alarms import format_sweep, sweep
+
+    scenario = _scenario(args)
+    name = Path(args.config).name
+
+    def progress(case: str) -> None:
+        print(f"false-alarms {name}: {case}", file=sys.stderr)
+
+    cases = sweep(scenario, args.seeds, None, progress)
+    print(format_sweep(cases))
+    rows = [
+        {
+            "plant": c.plant,
+            "seed": c.seed,
+            "imu": c.imu,
+            "ended_by": c.run.ended_by,
+            "stop_reason": c.run.stop_reason,
+            "warnings": list(c.run.warnings),
+            "margins": c.run.margins,
+        }
+        for c in cases
+    ]
+    _write_json(args.json, rows)
+    return int(any(c.run.fired for c in cases))
+
+
+def _detections(args: argparse.Namespace) -> int:
+    """faults --seeds: each fault over seeds, with and without the IMU, and target 8's misses."""
+    from dataclasses import asdict
+
+    from deploy.tools.fault_table import (
+        detection_table,
+        format_detection_table,
+        on_the_path,
+        target_misses,
+    )
+
+    scenario = on_the_path(_scenario(args))
+    name = Path(args.config).name
+
+    def progress(case: str) -> None:
+        print(f"faults {name}: {case}", file=sys.stderr)
+
+    found: dict[str, object] = {}
+    for imu in {"no": (False,), "yes": (True,), "both": (False, True)}[args.imu]:
+        table = detection_table(scenario, range(args.seeds), imu, progress)
+        print(format_detection_table(table, imu))
+        for fault, runs in table.items():
+            for miss in target_misses(fault, runs):
+                print(f"target missed{' (IMU)' if imu else ''}: {miss}")
+        found["imu" if imu else "no_imu"] = {k: [asdict(r) for r in v] for k, v in table.items()}
+    _write_json(args.json, found)
     return 0
 
 
@@ -796,7 +865,32 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("config", help=CONFIG_HELP)
     faults.add_argument("--seed", type=int, default=3, help="seed of the random faults")
     faults.add_argument("--json", help="also write the rows to this file")
+    faults.add_argument(
+        "--seeds",
+        type=_seed_count,
+        default=None,
+        help="the detection table instead: the drives' and the robot's faults over this many "
+        "seeds with the scenario's noise, started on its path, the faults from half its "
+        "duration (--duration)",
+    )
+    faults.add_argument(
+        "--imu", choices=("no", "yes", "both"), default="both", help="with --seeds: robot.imu"
+    )
+    faults.add_argument("--duration", **DURATION_OPTION)
     faults.set_defaults(handler=_faults)
+
+    quiet = commands.add_parser(
+        "false-alarms",
+        help="each check's margin where nothing is wrong: the scenario with its noise over "
+        "seeds, on both plants, with and without robot.imu (lockstep)",
+    )
+    quiet.add_argument("config", help=CONFIG_HELP)
+    quiet.add_argument(
+        "--seeds", type=_seed_count, default=20, help="seeds of the noise and the IMU"
+    )
+    quiet.add_argument("--duration", **DURATION_OPTION)
+    quiet.add_argument("--json", help="also write the runs to this file")
+    quiet.set_defaults(handler=_false_alarms)
 
     energy = commands.add_parser(
         "energy",
