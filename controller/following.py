@@ -40,6 +40,13 @@ class Following:
         self._fallback = (0.0, 0)
         """The same after the planned join, for a run whose join never ended."""
 
+    def rejoin(self, end: float) -> None:
+        """A reference replaced while the run goes, joined until ``end`` [s]: the join's end
+        is looked for again, and the error counts from there."""
+        self.join_planned_end = end
+        self.join_end, self._quiet_since = None, None
+        self._fallback = (0.0, 0)
+
     def note(self, tau: float, limited: bool, error: float) -> None:
         """One period at reference time ``tau`` [s]: scaled or not, the position error [m]."""
         settled = tau >= self.settle_time - 1e-9

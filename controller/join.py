@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 from controller.limits import RobotLimits
-from controller.trajectories import Reference, Sample
+from controller.trajectories import Desired, Sample
 from mecanum import config
 from mecanum.kinematics import wrap_angle
 
@@ -110,7 +110,7 @@ def _duration(distance: float, rate: float, acceleration: float, speed: float) -
 
 
 def plan(
-    reference: Reference,
+    reference: Desired,
     tau: float,
     pose: tuple[float, float, float],
     velocity: tuple[float, float, float],
@@ -151,7 +151,7 @@ def plan(
     return Join(tau, duration, d, dv, dh, dr)
 
 
-def _peaks(reference: Reference, tau: float) -> tuple[float, float, float]:
+def _peaks(reference: Desired, tau: float) -> tuple[float, float, float]:
     """The reference's largest speed [m/s], acceleration [m/s^2] and yaw rate [rad/s] over
     the HORIZON from ``tau``."""
     speed = acceleration = yaw_rate = 0.0

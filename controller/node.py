@@ -41,7 +41,7 @@ from controller.setup import build_law, build_supervisor
 from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
 from controller.startup import Phase, Startup
 from controller.supervisor import ModeController
-from controller.trajectories import Reference, Sample, SigmaSchedule
+from controller.trajectories import Desired, Reference, Replacement, Sample, SigmaSchedule
 from controller.witness import Witness
 from mecanum import config
 from mecanum.errors import SafetyError, SingularityError, StartupError
@@ -65,6 +65,8 @@ body's velocity (v1, v2) [m/s] as the encoders measure it (the forward kinematic
 measured wheel speeds, beside the extension's commanded v1, v2), and the node time the odometry
 pose refers to [s] (its newest encoder sample; older than the row when frames were lost)."""
 _ENCODER_ESTIMATES = Command.GET_ENCODER_ESTIMATES
+MAX_REPLACEMENTS_KEPT = 100
+"""The references taken while the run goes that summary.json lists (all are counted)."""
 log = logging.getLogger(__name__)
 
 
@@ -109,7 +111,13 @@ class ControllerNode:
         self.law = build_law(scenario, model)
         self.supervisor = build_supervisor(scenario)
         self.mode = ModeController(self.law, self.supervisor)
-        self.reference = Reference(scenario.trajectory)
+        self.reference: Desired = Reference(scenario.trajectory)
+        """What the law tracks: the scenario's, until one is given while the run goes."""
+        self._replacement: Replacement | None = None
+        """The reference given last (replace_reference), taken at the next running period."""
+        self.replacements: list[dict[str, Any]] = []
+        """The first references taken: reference time [s], what, the join planned [s]."""
+        self.replacements_taken = 0
         self.schedule = SigmaSchedule(scenario.sigma)
         self._feedback = self.bank.feedback
         self._max_wheel_speed = robot.max_wheel_speed
@@ -208,6 +216,12 @@ class ControllerNode:
         with self._lock:
             self._pause_requested = True
 
+    def replace_reference(self, replacement: Replacement) -> None:
+        """Track ``replacement`` from the next running period on (a newer one given before
+        then takes its place: a queue of one), joined from where the robot is."""
+        with self._lock:
+            self._replacement = replacement
+
     def resume(self) -> None:
         with self._lock:
             self._pause_requested = False
@@ -295,6 +309,8 @@ class ControllerNode:
             return self._end(t)
         with self._lock:
             pause, override = self._pause_requested, self._mode_override
+            replacement = None if pause else self._replacement
+            self._replacement = None if replacement is not None else self._replacement
         if pause:
             if self.state is NodeState.RUNNING:
                 self.v1 = self.v2 = 0.0
@@ -306,13 +322,15 @@ class ControllerNode:
             return None
         self.state = NodeState.RUNNING
         try:
-            return self._control(t, override)
+            return self._control(t, override, replacement)
         except SingularityError as exc:
             return self.safe_stop(f"singular command: {exc}", t)
         except SafetyError as exc:
             return self.safe_stop(str(exc), t)
 
-    def _control(self, t: float, override: int | None) -> tuple[float, ...]:
+    def _control(
+        self, t: float, override: int | None, replacement: Replacement | None = None
+    ) -> tuple[float, ...]:
         tau, h = self.tau, self.period
         requested = self.schedule(tau) if override is None else override
         (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
@@ -322,6 +340,8 @@ class ControllerNode:
         v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
         if self._held is None:  # the first period, or the first after a pause
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
+        if replacement is not None:
+            self._replace(tau, replacement, (px, py, theta), w_meas)
         if self.witness is not None:
             self._witnessed(t, measured)
         sample = self._joined(self.reference(tau))
@@ -405,6 +425,39 @@ class ControllerNode:
                 math.hypot(*self.join.position),
                 self.join.duration,
             )
+
+    def _replace(
+        self,
+        tau: float,
+        replacement: Replacement,
+        pose: tuple[float, float, float],
+        yaw_rate: float,
+    ) -> None:
+        """The reference given while the run goes, from this period on, joined from the robot's
+        pose and the extension's velocity (controller/join.py) where the limits plan joins."""
+        taken = replacement.start(tau, self.reference, self._joined(self.reference(tau)))
+        if taken is None:
+            return
+        self.reference = taken
+        self.join = None  # the last join's offset was the old reference's
+        limits = self.scenario.limits
+        if limits.enabled and limits.join:
+            vx, vy = body_to_world(pose[2], self.v1, self.v2)
+            self.join = plan(
+                taken, tau, pose, (vx, vy, yaw_rate), self.robot_limits, self.scenario.gains,
+                limits.join_share,
+            )  # fmt: skip
+        if self.join is not None:
+            self.following.rejoin(self.join.end)
+        describe = getattr(taken, "describe", None)
+        entry = {
+            "t": tau,
+            "reference": describe() if describe is not None else type(taken).__name__,
+            "join": None if self.join is None else self.join.duration,
+        }
+        if len(self.replacements) < MAX_REPLACEMENTS_KEPT:
+            self.replacements.append(entry)
+        self.replacements_taken += 1
 
     @property
     def round_trip(self) -> float | None:

@@ -39,6 +39,22 @@ class Sample:
         return math.atan2(dy, dx), (dx * ddy - dy * ddx) / speed2
 
 
+class Desired(Protocol):
+    """What the law tracks: a Sample at each reference time [s] (the scenario's
+    :class:`Reference`, or one given while the run goes: controller/replacement.py)."""
+
+    def __call__(self, t: float) -> Sample: ...
+
+
+class Replacement(Protocol):
+    """A reference given while the run goes, taken by the node at a period boundary."""
+
+    def start(self, tau: float, current: Desired, here: Sample) -> Desired | None:
+        """The reference from reference time ``tau`` [s] on, ``current`` the one tracked until
+        now and ``here`` its (joined) sample at ``tau``; None: ``current`` goes on (changed in
+        place, e.g. a teleop twist renewed)."""
+
+
 class PositionPath(Protocol):
     def __call__(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(x, x', x''), (y, y', y'') at time t [s]."""
