@@ -116,7 +116,8 @@ class ControllerNode:
         self._replacement: Replacement | None = None
         """The reference given last (replace_reference), taken at the next running period."""
         self.replacements: list[dict[str, Any]] = []
-        """The first references taken: reference time [s], what, the join planned [s]."""
+        """The first references taken: reference and node time [s], what, the join planned
+        [s]."""
         self.replacements_taken = 0
         self.schedule = SigmaSchedule(scenario.sigma)
         self._feedback = self.bank.feedback
@@ -341,7 +342,7 @@ class ControllerNode:
         if self._held is None:  # the first period, or the first after a pause
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
         if replacement is not None:
-            self._replace(tau, replacement, (px, py, theta), w_meas)
+            self._replace(t, tau, replacement, (px, py, theta), w_meas)
         if self.witness is not None:
             self._witnessed(t, measured)
         sample = self._joined(self.reference(tau))
@@ -428,6 +429,7 @@ class ControllerNode:
 
     def _replace(
         self,
+        t: float,
         tau: float,
         replacement: Replacement,
         pose: tuple[float, float, float],
@@ -452,6 +454,7 @@ class ControllerNode:
         describe = getattr(taken, "describe", None)
         entry = {
             "t": tau,
+            "t_node": t,
             "reference": describe() if describe is not None else type(taken).__name__,
             "join": None if self.join is None else self.join.duration,
         }

@@ -781,6 +781,13 @@ class Ros(Section):
         ge=0,
         le=600,
     )
+    twist_timeout: Real = _field(
+        0.5,
+        "reference_twist: the reference moves by the last twist for this long after it [s]; "
+        "no twist for that long, and it holds where it is.",
+        gt=0,
+        le=10,
+    )
     queue_seconds: Real = _field(
         2.0,
         "Periods of records the queue to the publisher holds [s]; a real-time loop drops "

@@ -5,6 +5,11 @@ It subscribes to everything ``--ros`` publishes, prints ``ready``, calls the ser
 ``--call NAME[=BOOL]@T`` once the odometry's stamps reach T [s], publishes ``--publish-sigma
 VALUE@T`` on sigma_request, and writes what it received to ``--out`` (JSON) once the run has
 been silent for ``--quiet`` seconds (or at ``--timeout``).
+
+A planner's part: ``--path T:FRAME:dt,dx,dy,yaw;...`` publishes a nav_msgs/Path in FRAME once
+the odometry's stamps reach T, its poses offset from the odometry's position then, stamped from
+then on by dt [s]; ``--twist VX,VY,WZ@T0-T1`` publishes a TwistStamped in base_link at 20 Hz
+from T0 to T1 (a teleop's part).
 """
 
 import argparse
@@ -15,8 +20,8 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry, Path
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -44,6 +49,8 @@ def main():
     parser.add_argument("--quiet", type=float, default=2.0)
     parser.add_argument("--call", action="append", default=[])
     parser.add_argument("--publish-sigma", action="append", default=[])
+    parser.add_argument("--path", action="append", default=[])
+    parser.add_argument("--twist", action="append", default=[])
     args = parser.parse_args()
 
     rclpy.init()
@@ -60,6 +67,7 @@ def main():
             "reference_pose",
             "true_pose",
             "clock",
+            "reference_status",
         )
     }
     last = {"at": None}
@@ -140,7 +148,12 @@ def main():
         PoseStamped, f"{ns}/sim/true_pose", lambda m: keep("true_pose", pose_entry(m)), stream
     )
     node.create_subscription(Clock, "/clock", lambda m: keep("clock", nanoseconds(m.clock)), stream)
+    node.create_subscription(
+        String, f"{ns}/reference_status", lambda m: keep("reference_status", m.data), 10
+    )
     sigma_publisher = node.create_publisher(UInt8, f"{ns}/sigma_request", 10)
+    path_publisher = node.create_publisher(Path, f"{ns}/path", 10)
+    twist_publisher = node.create_publisher(TwistStamped, f"{ns}/reference_twist", 10)
     clients = {
         "set_dexterous": node.create_client(SetBool, f"{ns}/set_dexterous"),
         "stop": node.create_client(Trigger, f"{ns}/stop"),
@@ -156,6 +169,18 @@ def main():
         plan.append(
             {"kind": "publish", "name": "sigma_request", "value": int(value), "at": float(at)}
         )
+    for item in args.path:
+        at, frame, poses = item.split(":", 2)
+        steps = [[float(v) for v in pose.split(",")] for pose in poses.split(";")]
+        plan.append(
+            {"kind": "path", "name": "path", "frame": frame, "steps": steps, "at": float(at)}
+        )
+    twists = []
+    for item in args.twist:
+        values, span = item.split("@")
+        begin, end = (float(v) for v in span.split("-"))
+        twists.append({"twist": [float(v) for v in values.split(",")], "from": begin, "to": end})
+    next_twist = {"at": 0.0}
     plan.sort(key=lambda p: p["at"])
     calls = []
     pending = []
@@ -171,6 +196,26 @@ def main():
                 sigma_publisher.publish(UInt8(data=step["value"]))
                 calls.append(entry)
                 continue
+            if step["kind"] == "path":
+                here = got["odom"][-1]
+                path = Path()
+                path.header.frame_id = step["frame"]
+                path.header.stamp = node.get_clock().now().to_msg()
+                sent = []
+                for dt, dx, dy, heading in step["steps"]:
+                    pose = PoseStamped()
+                    pose.header.frame_id = step["frame"]
+                    stamp = here["ns"] + round(dt * 1e9)
+                    pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(stamp, 10**9)
+                    pose.pose.position.x = here["x"] + dx
+                    pose.pose.position.y = here["y"] + dy
+                    pose.pose.orientation.z = math.sin(heading / 2)
+                    pose.pose.orientation.w = math.cos(heading / 2)
+                    path.poses.append(pose)
+                    sent.append([stamp * 1e-9, pose.pose.position.x, pose.pose.position.y, heading])
+                path_publisher.publish(path)
+                calls.append({**entry, "poses": sent})
+                continue
             client = clients[step["name"]]
             if not client.wait_for_service(timeout_sec=2.0):
                 entry["error"] = "service not available"
@@ -182,6 +227,17 @@ def main():
                 else Trigger.Request()
             )
             pending.append((entry, client.call_async(request)))
+        for twist in twists:
+            if now is not None and twist["from"] <= now < twist["to"] and now >= next_twist["at"]:
+                next_twist["at"] = now + 0.05
+                message = TwistStamped()
+                message.header.frame_id = "base_link"
+                message.header.stamp = node.get_clock().now().to_msg()
+                vx, vy, wz = twist["twist"]
+                message.twist.linear.x, message.twist.linear.y = vx, vy
+                message.twist.angular.z = wz
+                twist_publisher.publish(message)
+                twist.setdefault("sent_at", []).append(now)
         for entry, future in list(pending):
             if future.done():
                 pending.remove((entry, future))
@@ -195,7 +251,10 @@ def main():
         if last["at"] is not None and time.monotonic() - last["at"] > args.quiet and not pending:
             break
     with open(args.out, "w") as handle:
-        json.dump({"got": got, "calls": calls, "unanswered": len(pending) + len(plan)}, handle)
+        json.dump(
+            {"got": got, "calls": calls, "twists": twists, "unanswered": len(pending) + len(plan)},
+            handle,
+        )
     node.destroy_node()
     rclpy.shutdown()
     return 0

@@ -16,8 +16,10 @@ import multiprocessing
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
+from controller.replacement import PathRequest, TimedPath, TwistRequest
+from controller.trajectories import Replacement
 from deploy.lifetime import group_signals_blocked
 from deploy.operator import Controllable, Session, handle_line
 from deploy.record.rings import SharedRing
@@ -36,16 +38,30 @@ LINES_PER_PERIOD = 4
 WAIT_POLL = 0.0005
 
 
+class Steerable(Controllable, Protocol):
+    """A controller that also takes a reference while the run goes (a path, a twist)."""
+
+    def replace_reference(self, replacement: Replacement) -> None: ...
+
+
 class RosChannel:
     """Executes the operator lines the ROS process forwards (MODE, STOP, RESUME) on the
-    controller, with the operator channel's parser and rules, and answers each in one line.
+    controller, with the operator channel's parser and rules, and answers each in one line;
+    a path or a twist (:mod:`controller.replacement`, built here: off the loop) is handed to
+    the controller, which takes it at its next running period.
 
     Served like the operator's transports: by a thread of its own (lockstep), or from a
     real-time loop's idle wait (:meth:`serve_until`, a bounded number of lines a period)."""
 
-    def __init__(self, target: Controllable, conn: Any) -> None:
+    def __init__(
+        self, target: Controllable, conn: Any, twist_timeout: float = 0.5, duration: float = 0.0
+    ) -> None:
+        """``twist_timeout`` [s]: how long a twist moves the reference; ``duration`` [s]: the
+        run's end in reference time (a path that ends later is cut by it)."""
         self.target = target
         self.conn = conn
+        self.twist_timeout = twist_timeout
+        self.duration = duration
         self.session = Session(None)
         """ROS 2 has its own boundary (the DDS domain, SROS2): no operator token."""
         self.answered = 0
@@ -66,12 +82,39 @@ class RosChannel:
                 return
 
     def _answer(self) -> None:
-        line = str(self.conn.recv())
-        reply = handle_line(self.target, self.session, line.encode("ascii", "replace"))
+        message = self.conn.recv()
+        if isinstance(message, tuple):
+            reply = self._reference(message)
+        else:
+            reply = handle_line(self.target, self.session, str(message).encode("ascii", "replace"))
         self.answered += 1
         if reply.startswith("ERR"):
             self.refusals += 1
         self.conn.send(reply)
+
+    def _reference(self, message: tuple[Any, ...]) -> str:
+        """A path or a twist from ROS 2, handed to the controller; the one-line answer."""
+        replace = getattr(self.target, "replace_reference", None)
+        if replace is None:
+            return "ERR this controller takes no reference from ROS 2"
+        kind = message[0]
+        try:
+            if kind == "path":
+                path = TimedPath(message[1], message[2])
+                replace(PathRequest(path))
+                tau = float(self.target.status().get("t", 0.0))
+                cut = (
+                    f"; the run ends {tau + path.duration - self.duration:.2f} s before its end"
+                    if tau + path.duration > self.duration
+                    else ""
+                )
+                return f"OK {path.describe()}, from the next period (t={tau:.2f} s){cut}"
+            if kind == "twist":
+                replace(TwistRequest(tuple(message[2]), message[1], self.twist_timeout))
+                return "OK twist"
+        except (MecanumHilError, ValueError) as exc:
+            return f"ERR {exc}"
+        return f"ERR unknown request {kind!r}"
 
     def serve_until(self, deadline: float, budget: int = LINES_PER_PERIOD) -> None:
         """Answer what waits, without blocking (the loop's idle wait sleeps the rest)."""
@@ -122,7 +165,7 @@ class RosBridge:
             self.process.start()
         child.close()
         child_commands.close()
-        self.channel = RosChannel(target, commands)
+        self.channel = RosChannel(target, commands, settings.twist_timeout, scenario.duration)
         self.figures: dict[str, Any] | None = None
         self._closed = False
         self.died: str | None = None
@@ -190,8 +233,13 @@ class RosBridge:
             self.process.join(timeout=5)
         else:
             self.died = f"the ROS process died (exit code {self.process.exitcode})"
+        taken = getattr(self.channel.target, "replacements_taken", 0)
         self.figures = {
             **figures,
+            "references": {
+                "taken": taken,
+                "first": list(getattr(self.channel.target, "replacements", [])),
+            },
             "dropped": self.dropped,
             "answered": self.channel.answered,
             "refusals": self.channel.refusals,

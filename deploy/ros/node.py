@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from controller.drive_bank import state_name
+from controller.replacement import path_refusal
 from controller.supervisor import MODE_NAMES
 from deploy.lifetime import ignore_group_signals, parent_death_signal
 from deploy.record.rings import SharedRing
@@ -46,11 +47,13 @@ STREAM_DEPTH = 100
 JOINTS = tuple(f"wheel_{w.key}_joint" for w in WHEELS)
 TOPICS = (
     "odom", "joint_states", "/diagnostics", "mode", "sigma", "reference_pose",
-    "sim/true_pose", "/clock",
+    "sim/true_pose", "/clock", "reference_status",
 )  # fmt: skip
 """What the node publishes (relative names are in ``ros.namespace``)."""
 SERVICES = ("set_dexterous", "stop", "resume")
-SUBSCRIPTIONS = ("sigma_request",)
+SUBSCRIPTIONS = ("sigma_request", "path", "reference_twist")
+STATUS_TOPIC = "reference_status"
+"""std_msgs/String: one line for each path taken or refused, and for each twist refused."""
 STALE_HEARTBEAT = 1.0
 """A drive whose last heartbeat is older than this is STALE in /diagnostics [s]."""
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -89,8 +92,8 @@ class Publisher:
     def __init__(self, spec: BridgeSpec, commands: Any) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
+        from geometry_msgs.msg import PoseStamped, TwistStamped
+        from nav_msgs.msg import Odometry, Path
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -129,6 +132,7 @@ class Publisher:
             "mode": node.create_publisher(String, "mode", stream),
             "sigma": node.create_publisher(UInt8, "sigma", stream),
             "reference_pose": node.create_publisher(PoseStamped, "reference_pose", stream),
+            STATUS_TOPIC: node.create_publisher(String, STATUS_TOPIC, 10),
         }
         if spec.truth:
             self.publishers["sim/true_pose"] = node.create_publisher(
@@ -140,6 +144,8 @@ class Publisher:
         self.requests: Counter[str] = Counter()
         self.refused = 0
         node.create_subscription(UInt8, "sigma_request", self._sigma_request, 10)
+        node.create_subscription(Path, "path", self._path, 10)
+        node.create_subscription(TwistStamped, "reference_twist", self._twist, 10)
         node.create_service(SetBool, "set_dexterous", self._set_dexterous)
         node.create_service(Trigger, "stop", self._trigger("STOP"))
         node.create_service(Trigger, "resume", self._trigger("RESUME"))
@@ -155,6 +161,8 @@ class Publisher:
         self._twist_covariance = _diagonal(settings.twist_covariance_diagonal)
         self._worst_lateness = math.nan
         self.stamp_offset = spec.stamp_offset
+        self._reference_status = "the scenario's trajectory"
+        """The last path or twist taken or refused: the controller's status in /diagnostics."""
 
     def start(self) -> None:
         self._spinner.start()
@@ -164,8 +172,9 @@ class Publisher:
             self.executor.spin()
 
     # -- what it takes ---------------------------------------------------------------------
-    def forward(self, line: str) -> str:
-        """Send an operator line to the controller's process; its one-line answer."""
+    def forward(self, line: str | tuple[Any, ...]) -> str:
+        """Send an operator line (or a reference: :func:`path_request`, :func:`twist_request`)
+        to the controller's process; its one-line answer."""
         with self._lock:
             try:
                 self.commands.send(line)
@@ -191,6 +200,37 @@ class Publisher:
         reply = self.forward("MODE " + MODE_NAMES[value].upper().replace("-", "_"))
         if reply.startswith("ERR"):
             self.node.get_logger().warning(f"sigma_request {value}: {reply_parts(reply)[1]}")
+
+    def _status(self, line: str, refused: bool) -> None:
+        """A path's or a twist's outcome: in the node's log and on reference_status."""
+        if refused:
+            self.refused += 1
+            self.node.get_logger().warning(line)
+        else:
+            self.node.get_logger().info(line)
+        self._reference_status = line
+        message = self.msg["String"]()
+        message.data = line
+        self._send(STATUS_TOPIC, message)
+
+    def _path(self, message: Any) -> None:
+        self.requests["path"] += 1
+        request = path_request(message, self.settings.odom_frame_id)
+        if isinstance(request, str):
+            self._status(f"path refused: {request}", refused=True)
+            return
+        ok, text = reply_parts(self.forward(request))
+        self._status(f"path {'taken' if ok else 'refused'}: {text}", refused=not ok)
+
+    def _twist(self, message: Any) -> None:
+        self.requests["reference_twist"] += 1
+        request = twist_request(message, self.settings)
+        if isinstance(request, str):
+            self._status(f"reference_twist refused: {request}", refused=True)
+            return
+        ok, text = reply_parts(self.forward(request))
+        if not ok:
+            self._status(f"reference_twist refused: {text}", refused=True)
 
     def _set_dexterous(self, request: Any, response: Any) -> Any:
         self.requests["set_dexterous"] += 1
@@ -336,6 +376,7 @@ class Publisher:
             "sigma": str(sigma) if sigma >= 0 else "none yet",
             "sigma_requested": str(requested) if requested >= 0 else "none yet",
             "stop_reason": reason or "none",
+            "reference": self._reference_status,
             "lateness_max_ms": "lockstep" if math.isnan(lateness) else f"{lateness * 1e3:.3f}",
             "t_s": f"{float(record['t']):.3f}",
         }
@@ -367,6 +408,48 @@ class Publisher:
         with contextlib.suppress(Exception):
             rclpy.try_shutdown(context=self.context)
         self._spinner.join(timeout=2.0)
+
+
+def _seconds(stamp: Any) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def _yaw(orientation: Any) -> float:
+    """The yaw of a quaternion [rad] (REP 103: about z up)."""
+    q = orientation
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def path_request(message: Any, frame: str) -> tuple[Any, ...] | str:
+    """A nav_msgs/Path as the request the controller's process takes (("path", times [s]
+    relative to the first stamp, [(x, y, yaw)])), or why it is refused (one line)."""
+    if message.header.frame_id != frame:
+        return f"its frame is {message.header.frame_id!r}, not {frame!r}"
+    poses = list(message.poses)
+    for i, pose in enumerate(poses):
+        if pose.header.frame_id not in ("", frame):
+            return f"pose {i}'s frame is {pose.header.frame_id!r}, not {frame!r}"
+    stamps = [_seconds(p.header.stamp) for p in poses]
+    times = [s - stamps[0] for s in stamps] if stamps else []
+    points = [(p.pose.position.x, p.pose.position.y, _yaw(p.pose.orientation)) for p in poses]
+    reason = path_refusal(times, points)
+    return ("path", times, points) if reason is None else reason
+
+
+def twist_request(message: Any, settings: config.Ros) -> tuple[Any, ...] | str:
+    """A geometry_msgs/TwistStamped as the request the controller's process takes (("twist",
+    "world" in odom's frame or "body" in base_link's, (vx, vy, wz))), or why it is refused."""
+    frame = message.header.frame_id
+    frames = {settings.odom_frame_id: "world", settings.base_frame_id: "body"}
+    if frame not in frames:
+        return (
+            f"its frame is {frame!r}, not {settings.base_frame_id!r} or {settings.odom_frame_id!r}"
+        )
+    twist = message.twist
+    values = (float(twist.linear.x), float(twist.linear.y), float(twist.angular.z))
+    if not all(math.isfinite(v) for v in values):
+        return "its twist must be finite"
+    return ("twist", frames[frame], values)
 
 
 def _diagonal(values: tuple[float, ...]) -> list[float]:
