@@ -334,6 +334,7 @@ def _firmware(args: argparse.Namespace) -> int:
             not args.no_noise,
             args.duration,
             announce=lambda text: print(text, flush=True),
+            ros=args.ros,
         )
         return 0
     interface = args.interface or scenario.bus.interface
@@ -356,6 +357,7 @@ def _firmware(args: argparse.Namespace) -> int:
         args.duration,
         serve=serve,
         datagram=args.serve_datagram,
+        ros=args.ros,
     )
     return 0
 

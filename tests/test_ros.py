@@ -318,6 +318,31 @@ def test_a_planner_drives_the_run_by_a_path_and_a_teleop_by_a_twist(tmp_path: Pa
     assert summary["stop_reason"] is None
 
 
+@needs_ros
+def test_the_simulators_process_publishes_the_true_pose_in_real_time(tmp_path: Path) -> None:
+    config = scenario_file(tmp_path, wait_for_subscriber=20.0)
+    got, summary, _, _ = run_with_client(tmp_path, config, [], ["--realtime", "--duration", "3"])
+    firmware = json.loads((tmp_path / "run" / "firmware.json").read_text())
+    truth, odom = got["got"]["true_pose"], got["got"]["odom"]
+    # Not the controller's: its bridge publishes no true pose in real time.
+    assert "sim/true_pose" not in summary["ros"]["published"]
+    published = firmware["ros"]["published"]["sim/true_pose"]
+    # One a period (the drives' tick just after each period's start: they fall behind the wall
+    # clock on a loaded machine); a reader that does not keep up loses the oldest of a topic's
+    # 100: half at least (86 % at load 19; odom's 98 % in lockstep is the test above's).
+    assert firmware["ros"]["dropped"] == 0 and len(truth) >= 0.5 * published > 100
+    assert {m["frame"] for m in truth} == {"odom"}
+    stamps = np.array([m["ns"] for m in truth])
+    assert (np.diff(stamps) > 0).all()
+    # The same clock as odom's (the runners' shared start): the true pose beside the odometry.
+    near = []
+    for message in odom:
+        i = int(np.argmin(np.abs(stamps - message["ns"])))
+        if abs(stamps[i] - message["ns"]) < 5e6:
+            near.append(math.hypot(truth[i]["x"] - message["x"], truth[i]["y"] - message["y"]))
+    assert len(near) > 50 and max(near) < 0.1
+
+
 def test_a_period_record_is_the_row_in_its_fixed_type() -> None:
     from deploy.ros.records import RECORD_DTYPE, RecordMaker
     from deploy.runs.lockstep import InProcessRun

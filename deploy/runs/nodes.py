@@ -295,6 +295,7 @@ def run_firmware(
     duration: float | None = None,
     serve: Callable[[str], None] | None = None,
     datagram: bool = False,
+    ros: bool = False,
 ) -> None:
     """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time).
 
@@ -302,6 +303,7 @@ def run_firmware(
     ``serve``: the drives host the bus themselves, a python-can-remote server on 127.0.0.1
     (its URL is handed to ``serve``), as a CAN adapter would be hardware beside the drives;
     with ``datagram``, the two-node datagram bus instead (:mod:`deploy.bus.datagram`).
+    ``ros``: the true pose on ROS 2 (sim/true_pose, deploy/ros/truth.py).
     """
     # The simulated drives stand for hardware: in real time they get the controller's priority,
     # first, so that the threads of the bus server they host inherit it.
@@ -327,6 +329,11 @@ def run_firmware(
     node_faults = NodeFaults(scenario.faults)
     node = FirmwareNode(scenario, end.bus, noise=noise)
     start = time.monotonic() if start_at is None else start_at
+    truth = None
+    if ros:
+        from deploy.ros.truth import TruthPublisher
+
+        truth = session.acquire(TruthPublisher(scenario, start), TruthPublisher.close)
     # Whole rows only, and a full disk never raised into the drives' loop (they go on).
     plant_file = WholeLineFile(out.file(PLANT_TRACE)) if out else None
     plant = csv.writer(plant_file, lineterminator="\n") if plant_file else None
@@ -349,6 +356,8 @@ def run_firmware(
         except can.CanError as exc:  # the interface went down or vanished (ENETDOWN)
             raise BusError(f"{interface_name(end.bus)}: {exc}") from exc
         behind["max"] = max(behind["max"], t - node.t)
+        if truth is not None:
+            truth.put(t, node.plant.pose)
         if plant is not None and node.ticks % sample_every < max(1, round(tick / node.dt)):
             plant.writerow((repr(t), *map(repr, node.plant_row())))
             if node.ticks % PLANT_FLUSH == 0:
@@ -367,6 +376,7 @@ def run_firmware(
                 **firmware_figures(node, end),
                 "firmware_stopped_at": node_faults.firmware_stopped_at,
                 "behind_wall_clock_max": round(behind["max"], 4),
+                "ros": None if truth is None else truth.figures,
             }
             write_figures(out.file(FIRMWARE_SUMMARY), figures)
 

@@ -175,12 +175,14 @@ def serve_firmware(
     noise: bool = True,
     duration: float | None = None,
     announce: Callable[[str], None] = log.info,
+    ros: bool = False,
 ) -> dict[str, Any]:
-    """The simulated drives behind a simulated adapter until SIGTERM/SIGINT (or ``duration``)."""
+    """The simulated drives behind a simulated adapter until SIGTERM/SIGINT (or ``duration``);
+    ``ros``: the true pose on ROS 2 (deploy/ros/truth.py)."""
     server = SlcanAdapterServer(host, port, scenario.bus.bitrate)
     announce(f"slcan adapter on {server.url}")
     try:
-        run_firmware(scenario, "virtual", server.channel, out, start_at, noise, duration)
+        run_firmware(scenario, "virtual", server.channel, out, start_at, noise, duration, ros=ros)
     finally:
         server.close()
         figures = server.figures()
