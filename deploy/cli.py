@@ -508,12 +508,19 @@ def _bench(args: argparse.Namespace) -> int:
         print(format_matrix(outcomes))
         _write_json(args.json, as_json(outcomes))
         return 0
+    if args.ros:
+        from deploy.tools.ros_bench import bench_ros, format_ros
+
+        ros = bench_ros(scenario, [100.0, 500.0], args.ros_duration, args.realtime_priority)
+        print("\n".join(format_ros(ros)))
+        _write_json(args.json, {"ros": ros})
+        return 0
     if args.stress:
         stress = bench_stress(scenario, args.stress_duration, args.realtime_priority)
         print(format_stress(stress))
         _write_json(args.json, {"stress": stress})
         return 0
-    with progress_bar(6, "bench", unit="stages") as update:
+    with progress_bar(7, "bench", unit="stages") as update:
         done = {"stages": 0}
 
         def stage(text: str) -> None:
@@ -844,6 +851,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--stress",
         action="store_true",
         help="real time at 100 and 500 Hz beside CPU, disk and operator stress (instead)",
+    )
+    bench.add_argument(
+        "--ros",
+        action="store_true",
+        help="only the --ros figures: real time at 100 and 500 Hz without --ros, with it, and "
+        "beside a ROS 2 reader that stopped reading (instead)",
+    )
+    bench.add_argument(
+        "--ros-duration", type=float, default=20.0, help="--ros: seconds of each run"
     )
     bench.add_argument(
         "--kill-matrix",

@@ -45,6 +45,14 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
     work = realtime["work_us"]
     assert work["law"] > 0 and work["node_step"] > work["law"]
     assert work["physics_tick"]["dynamic"] > 0 and work["physics_tick"]["kinematic"] > 0
+    # --ros beside the run without it (the wheels installed: make test installs them).
+    ros = results["ros"]
+    if "skipped" not in ros:
+        row = ros["100"]
+        assert set(row) == {"without", "ros", "ros_stalled_reader", "p99_ratio"}
+        for variant in ("without", "ros", "ros_stalled_reader"):
+            assert {"jitter_ms", "deadline_misses", "cpu_us_per_period"} <= set(row[variant])
+        assert row["ros"]["published_odom"] and row["without"]["published_odom"] is None
     bus = results["bus_load"]
     assert bus["frames_per_period"] == 8 and bus["bits_per_period"] == 8 * 135
     assert 900 < bus["1000k"]["max_rate_hz"] < 930

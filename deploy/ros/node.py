@@ -20,6 +20,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,8 @@ SERVICES = ("set_dexterous", "stop", "resume")
 SUBSCRIPTIONS = ("sigma_request", "path", "reference_twist")
 STATUS_TOPIC = "reference_status"
 """std_msgs/String: one line for each path taken or refused, and for each twist refused."""
+PROCESS_NAME = "mecanum-ros"
+"""This process's name (/proc/PID/comm): deploy.tools.cpu's ROS_PROCESS_NAME."""
 STALE_HEARTBEAT = 1.0
 """A drive whose last heartbeat is older than this is STALE in /diagnostics [s]."""
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -478,6 +481,8 @@ def serve(spec: BridgeSpec, conn: Any, commands: Any) -> None:
     if parent is not None and os.getppid() != parent.pid:
         return
     os.nice(ROS_NICE)
+    with contextlib.suppress(OSError):  # what bench's CPU figures know this process by
+        Path("/proc/self/comm").write_text(PROCESS_NAME)
     ring = SharedRing(RECORD_DTYPE, spec.capacity, spec.ring)
     try:
         publisher = Publisher(spec, commands)

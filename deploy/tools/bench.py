@@ -231,12 +231,14 @@ def realtime_run(
     out: Path,
     stress: Callable[[str], object] | None = None,
     exclude: Callable[[], set[int]] = set,
+    ros: bool = False,
 ) -> dict[str, Any]:
     """One --realtime run of ``scenario`` (its file written into ``out``), as the CLI runs it.
 
     ``stress(operator_url)``: started once the operator channel is announced (the stress bench).
     The summary gains ``cpu``: each process's CPU time per period over the run's steady part
-    (:func:`cpu_figures`); ``exclude()``: this process's children that are not the run's.
+    (:func:`cpu_figures`); ``exclude()``: this process's children that are not the run's;
+    ``ros``: the run with --ros (deploy/tools/ros_bench.py).
     """
     from deploy.record.outputs import RunDirectory
     from deploy.runs.separate import STARTUP_GRACE, run_realtime
@@ -262,7 +264,7 @@ def realtime_run(
     )
     try:
         summary = run_realtime(
-            scenario, path, directory, noise=False, operator_port=0, announce=announce
+            scenario, path, directory, noise=False, operator_port=0, announce=announce, ros=ros
         )
     finally:
         window.stop()
@@ -393,6 +395,11 @@ def run_bench(
     say("real time")
     rates = [100.0, 500.0] if quick else [100.0, 500.0, 1000.0]
     results["realtime"] = bench_realtime(scenario, rates, 2.0 if quick else 20.0, realtime_priority)
+    say("ros")
+    from deploy.tools.ros_bench import bench_ros
+
+    ros_rates = [100.0] if quick else [100.0, 500.0]
+    results["ros"] = bench_ros(scenario, ros_rates, 2.0 if quick else 20.0, realtime_priority)
     results["bus_load"] = bus_budget(scenario, [100.0, 200.0, 500.0, 1000.0])
     # The node's own work against the time its eight frames hold a 1 Mbit/s bus: below 1 the
     # bus, not the code, bounds the loop rate.
@@ -569,6 +576,10 @@ def format_table(results: dict[str, Any]) -> str:
         )
     lines += format_cpu(results["realtime"])
     bus = results["bus_load"]
+    if "ros" in results:
+        from deploy.tools.ros_bench import format_ros
+
+        lines += format_ros(results["ros"])
     lines.append("bus_load (8 frames per period + heartbeats, worst-case stuffing)")
     for key in ("1000k", "500k"):
         fractions = "  ".join(

@@ -65,16 +65,30 @@ def command_line(pid: int) -> str:
         return ""
 
 
+ROS_PROCESS_NAME = "mecanum-ros"
+"""The name (/proc/PID/comm) the ROS 2 process of --ros gives itself (deploy/ros/node.py)."""
+
+
+def process_name(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
 def run_processes(exclude: set[int]) -> dict[str, int]:
     """The processes of a real-time run started from this process, by role: the controller
-    (this process), the simulated drives (``firmware-sim``, which hosts the bus server) and
-    the recorder (a multiprocessing child); ``exclude``: children that are not the run's."""
+    (this process), the simulated drives (``firmware-sim``, which hosts the bus server), the
+    recorder (a multiprocessing child) and, with --ros, the ROS 2 process (named
+    ROS_PROCESS_NAME); ``exclude``: children that are not the run's."""
     roles = {"controller": os.getpid()}
     for child in children(os.getpid()):
         if child in exclude:
             continue
         line = command_line(child)
-        if "firmware-sim" in line:
+        if process_name(child) == ROS_PROCESS_NAME:
+            roles["ros"] = child
+        elif "firmware-sim" in line:
             roles["drives"] = child
         elif "spawn_main" in line and "resource_tracker" not in line:
             roles["recorder"] = child
