@@ -36,6 +36,8 @@ CLOSE_TIMEOUT = 10.0
 LINES_PER_PERIOD = 4
 """Requests from ROS 2 a real-time loop answers in one idle wait."""
 WAIT_POLL = 0.0005
+ANSWERS_KEPT = 100
+"""The requests summary.json's ros.answers lists (all are counted)."""
 
 
 class Steerable(Controllable, Protocol):
@@ -66,6 +68,9 @@ class RosChannel:
         """ROS 2 has its own boundary (the DDS domain, SROS2): no operator token."""
         self.answered = 0
         self.refusals = 0
+        self.answers: list[dict[str, Any]] = []
+        """The first requests answered: the request, the reply, and the node time [s] of the
+        controller's last command then (its last period: the request acts at the next)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="ros-commands", daemon=True)
 
@@ -90,6 +95,10 @@ class RosChannel:
         self.answered += 1
         if reply.startswith("ERR"):
             self.refusals += 1
+        if len(self.answers) < ANSWERS_KEPT:
+            line = str(message[0]) if isinstance(message, tuple) else str(message)
+            at = getattr(self.target, "last_command_at", None)
+            self.answers.append({"request": line, "reply": reply, "t_node": at})
         self.conn.send(reply)
 
     def _reference(self, message: tuple[Any, ...]) -> str:
@@ -242,6 +251,7 @@ class RosBridge:
             },
             "dropped": self.dropped,
             "answered": self.channel.answered,
+            "answers": list(self.channel.answers),
             "refusals": self.channel.refusals,
             "died": self.died,
         }
