@@ -493,6 +493,54 @@ class Energy(Section):
     yaw_torque: Real = _field(4.0, "Resistive torque of turning T [N m].", ge=0)
 
 
+class Identification(Section):
+    """The experiment of ``mecanum-hil identify --energy`` (README, "The losses, identified").
+
+    Steady motion forward, sideways, diagonally and spinning, each speed both ways, from where
+    the robot stands, within a floor area centred on it; first, unless ``stand`` is false, the
+    wheels spun free on a stand.
+    """
+
+    area: Pair = _field(
+        (3.0, 3.0),
+        "The floor area the robot's centre may cross, centred on where it stands: its length "
+        "along the robot's forward axis and its width [m].",
+    )
+    speeds: tuple[Real, ...] = _field(
+        (0.25, 0.5, 1.0),
+        "Speeds of the steady motions [m/s] (the spin: its wheels' rim speed); 1 to 6 of them.",
+        min_length=1,
+        max_length=6,
+    )
+    settle: Real = _field(
+        0.4, "From the end of the drives' ramp to the window measured [s].", ge=0.1, le=10
+    )
+    window: Real = _field(0.6, "Steady motion measured on each leg [s].", ge=0.1, le=60)
+    stand: bool = _field(
+        True,
+        "A phase with the wheels off the floor first (the simulated robot: plant.on_blocks; a "
+        "real one: on a stand, the command waits for the operator), which tells the "
+        "drivetrain's Coulomb friction from the wheels' rolling resistance; false: their sum "
+        "is fitted (as drive.coulomb_friction, plant.rolling_resistance 0).",
+    )
+
+    @field_validator("area")
+    @classmethod
+    def _positive_area(cls, area: tuple[float, float]) -> tuple[float, float]:
+        if min(area) <= 0:
+            raise ValueError(f"area {list(area)}: both sides must be > 0")
+        return area
+
+    @field_validator("speeds")
+    @classmethod
+    def _positive_speeds(cls, speeds: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not 0 < s <= 10 for s in speeds):
+            raise ValueError(f"speeds {list(speeds)}: each must be > 0 and <= 10")
+        if len(set(speeds)) != len(speeds):
+            raise ValueError(f"speeds {list(speeds)}: each at most once")
+        return speeds
+
+
 class Drive(Section):
     """The motor drives (ODrive-like axes, their motors and gearboxes) and their simulation.
 
@@ -950,6 +998,9 @@ class Scenario(Section):
     supervisor: Supervisor = _field(Supervisor(), "When energy-saving mode may be active.")
     limits: Limits = _field(Limits(), "What the law may ask of the robot.")
     energy: Energy = _field(Energy(), "The power proxy of the energy figures.")
+    identification: Identification = _field(
+        Identification(), "The experiment of identify --energy."
+    )
     drive: Drive = _field(Drive(), "The motor drives and their simulation.")
     plant: Plant = _field(Plant(), "The robot the simulated drives move.")
     bus: Bus = _field(Bus(), "The CAN interface.")

@@ -27,6 +27,7 @@ SECTIONS = (
     ("supervisor", config.Supervisor),
     ("limits", config.Limits),
     ("energy", config.Energy),
+    ("identification", config.Identification),
     ("drive", config.Drive),
     ("plant", config.Plant),
     ("bus", config.Bus),

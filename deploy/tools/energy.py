@@ -57,10 +57,17 @@ class EnergyRow:
     stop_reason: str | None
 
 
-def steady_scenario(base: config.Scenario, heading: float | None, speed: float) -> config.Scenario:
+def steady_scenario(
+    base: config.Scenario,
+    heading: float | None,
+    speed: float,
+    settle: float = SETTLE,
+    window: float = WINDOW,
+) -> config.Scenario:
     """``base``'s robot, drives and plant, in steady motion: a line at ``speed`` [m/s] toward
     ``heading`` [deg, body frame = world at theta 0], or a spin at the yaw rate whose wheel
-    speeds are forward motion's at ``speed``."""
+    speeds are forward motion's at ``speed``; ``settle`` [s] to steady motion, then ``window``
+    [s] measured."""
     data = base.model_dump(mode="json")
     if heading is None:
         position = {"type": "line", "start": [0.0, 0.0], "velocity": [0.0, 0.0]}
@@ -73,8 +80,8 @@ def steady_scenario(base: config.Scenario, heading: float | None, speed: float) 
         orientation = {"type": "constant", "value": 0.0}
     powers = data["drive"]["powers_period"] or 0.05
     data.update(
-        duration=SETTLE + WINDOW + 0.5,
-        settle_time=SETTLE,
+        duration=settle + window + 0.5,
+        settle_time=settle,
         initial_state={"x": 0.0, "y": 0.0, "theta": 0.0, "v1": 0.0, "v2": 0.0},
         trajectory={"position": position, "orientation": orientation},
         gains={**data["gains"], **GAINS},
@@ -91,19 +98,21 @@ def steady_scenario(base: config.Scenario, heading: float | None, speed: float) 
 def run_case(
     scenario: config.Scenario, direction: str, heading: float | None, speed: float
 ) -> EnergyRow:
-    """Run one case (a :func:`steady_scenario` at ``speed``) in lockstep, measure its window."""
+    """Run one case (a :func:`steady_scenario` at ``speed``) in lockstep, measure its window
+    (from the scenario's settle_time to its duration's last 0.5 s)."""
     from deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(scenario, None, noise=False, operator=False)
     controller, plant = run.controller, run.firmware.plant
+    settle, end = scenario.settle_time, scenario.duration - 0.5
     try:
-        while controller.tau < SETTLE and not run.finished:
+        while controller.tau < settle and not run.finished:
             run.step()
         energy_0, pose_0 = _energy(run), plant.pose
-        while controller.tau < SETTLE + WINDOW and not run.finished:
+        while controller.tau < end and not run.finished:
             run.step()
         energy_1, pose_1 = _energy(run), plant.pose
-        elapsed = controller.tau - SETTLE
+        elapsed = controller.tau - settle
     finally:
         summary = run.run()  # to its end: the stop, on the wire
     if heading is None:
@@ -135,14 +144,16 @@ def energy_table(
     speeds: Sequence[float] = SPEEDS,
     directions: dict[str, float | None] | None = None,
     progress: Callable[[str], None] | None = None,
+    settle: float = SETTLE,
+    window: float = WINDOW,
 ) -> list[EnergyRow]:
-    """Every direction at every speed."""
+    """Every direction at every speed (``settle`` and ``window``: :func:`steady_scenario`)."""
     rows = []
     for speed in speeds:
         for direction, heading in (directions or DIRECTIONS).items():
             if progress is not None:
                 progress(f"{direction} at {speed} m/s")
-            scenario = steady_scenario(base, heading, speed)
+            scenario = steady_scenario(base, heading, speed, settle, window)
             rows.append(run_case(scenario, direction, heading, speed))
     return rows
 
