@@ -453,6 +453,12 @@ def _identify(args: argparse.Namespace) -> int:
         def tap(bus: can.BusABC) -> can.BusABC:
             return TappedBus(bus, on_send=lambda m: log.record(m, rx=False), on_recv=log.record)
 
+    if args.energy:
+        try:
+            return _identify_energy(args, scenario, tap)
+        finally:
+            if bus_log is not None:
+                bus_log.close()
     print(
         f"identify {Path(args.config).name}: the robot drives straight ahead and back "
         "(about 1 m each way: clear the floor, or put it on blocks)",
@@ -476,6 +482,46 @@ def _identify(args: argparse.Namespace) -> int:
         write_controller(Path(args.write), result.controller_values())
         print(f"wrote the controller values into {args.write}")
     return 0 if result.confirmed_idle and not result.unconverged else 1
+
+
+def _identify_energy(
+    args: argparse.Namespace,
+    scenario: config.Scenario,
+    tap: Any,
+) -> int:
+    from deploy.tools.identify_energy import (
+        format_fit,
+        identify_energy,
+        write_scenario,
+        written_values,
+    )
+
+    spec = scenario.identification
+    length, width = spec.area
+    print(
+        f"identify --energy {Path(args.config).name}: the robot drives forward, sideways, "
+        f"diagonally and spins, each both ways, within {length:g} x {width:g} m centred on "
+        "where it stands (clear that floor)",
+        file=sys.stderr,
+    )
+
+    def between(on_stand: bool) -> None:
+        where = "on its stand, the wheels free" if on_stand else "on the floor"
+        input(f"identify --energy: put the robot {where}, then press Enter ")
+
+    def progress(line: str) -> None:
+        print(f"identify --energy: {line}", file=sys.stderr)
+
+    result = identify_energy(
+        scenario, args.interface, args.channel, tap, between=between, progress=progress
+    )
+    print(format_fit(result, scenario))
+    if args.write:
+        values = written_values(result.fit, scenario)
+        write_scenario(Path(args.config), Path(args.write), values)
+        keys = ", ".join(f"{s}.{k}" for s, section in values.items() for k in section)
+        print(f"wrote {args.write}: {Path(args.config).name} with {keys}")
+    return 0 if result.confirmed_idle else 1
 
 
 def _write_json(path: str | None, data: object) -> None:
@@ -821,7 +867,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure the drives' lag, dead time and ramp (the robot drives ahead and back)",
     )
     identify_parser.add_argument(
-        "--write", metavar="FILE", help="set the controller values in FILE"
+        "--write",
+        metavar="FILE",
+        help="set the controller values in FILE; with --energy: write the scenario with the "
+        "fitted losses and the energy proxy to FILE",
+    )
+    identify_parser.add_argument(
+        "--energy",
+        action="store_true",
+        help="identify the losses instead (steady motion within identification.area, and the "
+        "wheels free on a stand first): their parameters, intervals and the energy proxy",
     )
     identify_parser.add_argument("--out", help="directory for can.log")
     identify_parser.set_defaults(handler=_identify)

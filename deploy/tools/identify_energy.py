@@ -87,7 +87,7 @@ def plan(scenario: config.Scenario, on_stand: bool) -> list[PlannedLeg]:
                 wheels = inverse(robot.geometry, *twist)
                 if max(abs(om) for om in wheels) > robot.max_wheel_speed:
                     raise ConfigError(
-                        f"identification.speeds: {motion} at {speed} m/s turns the wheels "
+                        f"identification.speeds: {motion} at {speed:g} m/s turns the wheels "
                         f"faster than robot.max_wheel_speed {robot.max_wheel_speed} rad/s"
                     )
                 motor = tuple(
@@ -121,7 +121,7 @@ def _inside(
         reach = abs(along) * moving
         if reach > half + 1e-9:
             raise ConfigError(
-                f"identification.area: {motion} at {speed} m/s goes {reach:.2f} m from where "
+                f"identification.area: {motion} at {speed:g} m/s goes {reach:.2f} m from where "
                 f"the robot stands, more than half the area's {side} ({half:.2f} m): enlarge "
                 "the area, or lower the speeds, settle or window"
             )
