@@ -507,7 +507,12 @@ def _identify_energy(
 
     def between(on_stand: bool) -> None:
         where = "on its stand, the wheels free" if on_stand else "on the floor"
-        input(f"identify --energy: put the robot {where}, then press Enter ")
+        try:
+            input(f"identify --energy: put the robot {where}, then press Enter ")
+        except EOFError:
+            raise config.ConfigError(
+                f"identify --energy: no operator to put the robot {where} (stdin closed)"
+            ) from None
 
     def progress(line: str) -> None:
         print(f"identify --energy: {line}", file=sys.stderr)

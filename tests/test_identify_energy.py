@@ -18,7 +18,7 @@ EXPERIMENT = {"speeds": [0.25, 1.0], "settle": 0.3, "window": 0.4}
 """A short experiment: two speeds (the viscous friction needs two), 0.4 s windows."""
 SPEEDS = (0.25, 1.0)
 """[m/s] of the energy figures compared."""
-BOTH = {"forward": 0.0, "sideways": 90.0}
+BOTH: dict[str, float | None] = {"forward": 0.0, "sideways": 90.0}
 SETTLE, WINDOW = 3.0, 1.0
 """[s] of the energy runs compared (both robots measured alike)."""
 SETS = {
