@@ -5,10 +5,12 @@ from __future__ import annotations
 import pytest
 import yaml
 
+from deploy.bus.buses import TappedBus
+from deploy.bus.buslog import BusLog
 from deploy.cli import main
 from deploy.tools.energy import energy_table, ratios
 from deploy.tools.identify_energy import identify_energy, write_scenario, written_values
-from deploy.tools.losses import PARAMETERS, true_roller_loss
+from deploy.tools.losses import PARAMETERS, Leg, fit, true_roller_loss
 from mecanum import config
 from mecanum.loads import GRAVITY
 from tests.conftest import CONFIG
@@ -60,8 +62,17 @@ def test_the_written_scenario_predicts_the_robots_energy(name, tmp_path):
             "identification": config.Identification(),
         }
     )
-    result = identify_energy(scenario, simulated=robot)
+    log = BusLog(tmp_path / "can.log")
+
+    def tap(bus):
+        return TappedBus(bus, on_send=lambda m: log.record(m, rx=False), on_recv=log.record)
+
+    try:
+        result = identify_energy(scenario, tap=tap, simulated=robot)
+    finally:
+        log.close()
     assert result.confirmed_idle
+    assert_stopped_on_the_wire(tmp_path / "can.log")  # after both phases
     fitted, true = result.fit, truth(robot)
     for parameter in PARAMETERS:
         estimate = fitted.estimates[parameter]
@@ -132,3 +143,21 @@ def test_bad_identification_keys_are_refused(section):
     data["identification"] = section
     with pytest.raises(config.ConfigError):
         config.validate(data)
+
+
+def test_the_fit_recovers_exact_data_and_lumps_without_a_stand():
+    theta = (1e-4, 0.03, 0.01, 0.05)
+    rows = [("stand", (400.0 * s * s, 20.0 * s, 0.0, 0.0)) for s in (1.0, 2.0, 4.0)]
+    rows += [("forward", (400.0 * s * s, 20.0 * s, 12.0 * s, 0.0)) for s in (1.0, 2.0, 4.0)]
+    rows += [("sideways", (400.0 * s * s, 20.0 * s, 12.0 * s, 17.0 * s)) for s in (1.0, 2.0)]
+    legs = [
+        Leg(m, 0.25, sum(t * x for t, x in zip(theta, r, strict=True)), 0.0, r, 4) for m, r in rows
+    ]
+    result = fit(legs)
+    for name, value in zip(PARAMETERS, theta, strict=True):
+        assert result.estimates[name].value == pytest.approx(value, rel=1e-9)
+    floor = fit([leg for leg in legs if leg.motion != "stand"])
+    assert not floor.separated and floor.estimates["rolling_resistance"] is None
+    # forward: 20 c + 12 c_w lumped into the column of sum |w|
+    lumped = floor.estimates["coulomb_friction"].value
+    assert lumped == pytest.approx(theta[1] + theta[2] * 12.0 / 20.0, rel=1e-9)
