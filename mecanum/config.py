@@ -607,7 +607,7 @@ class Plant(Section):
         7e-4, "Each wheel's inertia about its axle, rollers included [kg m^2].", ge=0, le=100
     )
     roller_radius: Real = _field(
-        0.011, "The rollers' radius where they touch the floor [m].", gt=0, le=1.0
+        0.007, "The rollers' radius where they touch the floor [m].", gt=0, le=1.0
     )
     friction_coefficient: Real = _field(
         0.7, "Roller-floor friction coefficient mu [-].", gt=0, le=3.0
@@ -622,7 +622,7 @@ class Plant(Section):
         0.01, "Rolling resistance of the wheel's turn, per newton of load [-].", ge=0, le=1.0
     )
     roller_rolling_resistance: Real = _field(
-        0.021, "Rolling resistance of a roller's turn, per newton of load [-].", ge=0, le=1.0
+        0.027, "Rolling resistance of a roller's turn, per newton of load [-].", ge=0, le=1.0
     )
     roller_bearing_friction: Real = _field(
         0.15, "Friction coefficient of the rollers' plain bearings [-].", ge=0, le=2.0

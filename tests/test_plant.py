@@ -131,9 +131,8 @@ def steady_losses(scenario, vx, vy):
     """The electrical power [W] that steady motion at (vx, vy) takes, from the parameters."""
     robot, plant, drive = scenario.robot, scenario.plant, scenario.drive
     gear, r = robot.gear_ratio, robot.wheel_radius
-    roller = plant.roller_rolling_resistance + (
-        plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
-    )
+    bearing = plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
+    c_w, c_r = plant.rolling_resistance, plant.roller_rolling_resistance
     power = 0.0
     for load, omega in zip(
         normal_loads(scenario), inverse(robot.geometry, vx, vy, 0.0), strict=True
@@ -141,11 +140,17 @@ def steady_losses(scenario, vx, vy):
         motor = gear * abs(omega)  # [rad/s]
         friction = drive.viscous_friction * motor + drive.coulomb_friction * math.tanh(motor / 0.5)
         spin = abs(vy) * math.sqrt(2.0)  # the roller's rolling speed
-        # At the wheel: rolling resistance, the roller's resistance (its force along its
-        # rolling direction, the x part of which the wheel carries), the motor's friction.
-        wheel_torque = plant.rolling_resistance * load * r + gear * friction
-        roller_power = roller * load * spin
-        mechanical = wheel_torque * abs(omega) + roller_power
+        # The rolling resistances as one vector over the wheel's and the roller's rolling
+        # speeds; the bearing carries the contact's force: the load and, sideways, as much
+        # along the roller's axis as along its rolling direction (each wheel's share of the
+        # body's balance), f_b = bearing |(N, f_b, f_b)| + the roller's rolling part.
+        rolling = load * math.hypot(c_w * r * abs(omega), c_r * spin)
+        share = c_r * c_r * spin / math.hypot(c_w * r * abs(omega), c_r * spin) if spin else 0.0
+        f_b = 0.0
+        for _ in range(20):
+            f_b = bearing * math.sqrt(load * load + 2.0 * f_b * f_b) + share * load
+        bearing_power = (f_b - share * load) * spin
+        mechanical = gear * friction * abs(omega) + rolling + bearing_power
         torque = mechanical / motor  # what the motor makes [Nm]
         power += mechanical + 1.5 * drive.phase_resistance * (torque / drive.torque_constant) ** 2
     return power
@@ -190,15 +195,26 @@ def test_more_than_the_floor_gives_slips_and_the_encoders_overstate_the_distance
     u0 = rig.plant.twist[0]
     rig.run(0.2)
     # the wheels spin ahead of the body, which the floor accelerates at its limit: the
-    # contact's backward slide, a / sqrt(2) along the roller's axis against mu N, b / sqrt(2)
-    # along its rolling direction against its resistance c_b N, each pushing forward / sqrt(2)
+    # contact slides backward along the roller's axis; the floor's force lies on its friction
+    # circle, mu N shared between the grip along the axis and the roller's resistance along its
+    # rolling direction, whose bearing carries the whole contact force |(N, mu N)|
     assert min(abs(s) for s in rig.plant.slip) > 0.1
     plant = scenario.plant
-    c_b = plant.roller_rolling_resistance + (
-        plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
-    )
-    limit = (plant.friction_coefficient + c_b) * GRAVITY / math.sqrt(2)
-    assert (rig.plant.twist[0] - u0) / 0.2 == pytest.approx(limit, rel=0.03)
+    # (the forces as the step applied them: its secant, the slip 2 % slower at its end)
+    for c, (f_a, f_b) in zip(contacts(scenario), rig.plant.contact_force, strict=True):
+        assert 0.97 * c.grip <= math.hypot(f_a, f_b) <= c.grip
+        assert abs(f_b) >= 0.97 * c.bearing * c.load * math.hypot(1.0, plant.friction_coefficient)
+    # each pushes forward by 1 / sqrt(2): the resistance's share c between the bearing's
+    # (c_0) and that plus the roller's rolling resistance
+    mu = plant.friction_coefficient
+    bearing = plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
+    c_0 = bearing * math.hypot(1.0, mu)
+    bounds = [
+        (math.sqrt(mu * mu - c * c) + c) * GRAVITY / math.sqrt(2)
+        for c in (c_0, c_0 + plant.roller_rolling_resistance)
+    ]
+    acceleration = (rig.plant.twist[0] - u0) / 0.2
+    assert min(bounds) * 0.999 <= acceleration <= max(bounds) * 1.001
     rig.run(1.0)
     angle = [
         rig.scaling.to_wheel(w, 1.0) * a for w, a in zip(WHEELS, rig.plant.motor_angle, strict=True)

@@ -10,7 +10,9 @@ forward motion does). The motion is the unified law tracking a straight line in 
 (the orientation held), from rest: the window starts once the start is over.
 
 Nothing here sets the ratio: it follows from the plant's parameters (README, "The simulated
-robot"), and on the kinematic plant, which has no floor, it is about 1.
+robot"), and on the kinematic plant, which has no floor, it is about 1. Each row carries the
+plant's own account of the window, which says where the difference went;
+deploy/tools/energy_ranges.py carries the parameters' ranges into the ratio.
 """
 
 from __future__ import annotations
@@ -55,6 +57,11 @@ class EnergyRow:
     travelled: float
     """[m] or [rad] over the window (true pose)."""
     stop_reason: str | None
+    account: dict[str, float]
+    """The plant's energy account over the window (ACCOUNT_KEYS of firmware_sim.mechanics),
+    per metre (per radian) [J/m]: where the energy the drives drew went."""
+    run_account: dict[str, float]
+    """The plant's account over the whole run [J], its start and stop included."""
 
 
 def steady_scenario(base: config.Scenario, heading: float | None, speed: float) -> config.Scenario:
@@ -99,10 +106,10 @@ def run_case(
     try:
         while controller.tau < SETTLE and not run.finished:
             run.step()
-        energy_0, pose_0 = _energy(run), plant.pose
+        energy_0, pose_0, account_0 = _energy(run), plant.pose, plant.account()
         while controller.tau < SETTLE + WINDOW and not run.finished:
             run.step()
-        energy_1, pose_1 = _energy(run), plant.pose
+        energy_1, pose_1, account_1 = _energy(run), plant.pose, plant.account()
         elapsed = controller.tau - SETTLE
     finally:
         summary = run.run()  # to its end: the stop, on the wire
@@ -111,14 +118,17 @@ def run_case(
     else:
         travelled = math.hypot(pose_1[0] - pose_0[0], pose_1[1] - pose_0[1])
     drawn = energy_1 - energy_0
+    per = 1.0 / travelled if travelled > 0 else math.nan
     return EnergyRow(
         direction,
         heading,
         speed,
-        drawn / travelled if travelled > 0 else math.nan,
+        drawn * per,
         drawn / elapsed if elapsed > 0 else math.nan,
         travelled,
         summary["stop_reason"],
+        {key: (account_1[key] - account_0[key]) * per for key in account_1},
+        plant.account(),
     )
 
 

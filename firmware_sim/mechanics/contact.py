@@ -8,12 +8,19 @@ roller's surface point on the floor moves at v_ci - r Omega_i e_x relative to th
 the roller's own spin along b_i. So:
 
 - ``s_i = (v_ci - r Omega_i e_x) . a_i`` is the slip along the roller's axis, where the floor
-  grips through Coulomb friction: F_a = -mu N tanh(s / v_s) (regularized, saturating at mu N:
-  a demand for more than the floor can give slips);
+  grips through Coulomb friction: F_a = -mu' N tanh(s / v_s) (regularized, saturating at what
+  the friction circle below leaves of mu N: a demand for more than the floor can give slips);
 - ``rho_i = (v_ci - r Omega_i e_x) . b_i`` is the roller's rolling speed (its spin times its
-  radius), resisted by its rolling resistance and its bearing's friction, both in proportion
-  to the load: F_b = -c_b N tanh(rho / v_s).
+  radius), resisted by its bearing's friction and its rolling resistance.
 
+The floor's force on the roller shares one friction circle: what the roller's resistance takes
+along b_i (F_b) is not there for the grip along its axis, |F_a| <= sqrt((mu N)^2 - F_b^2).
+The roller's plain bearing carries the contact's force whole, |(N, F_a, F_b)| (the radial part
+on its pin, the axial part on its end faces at about the pin's radius): its friction force at
+the contact is mu_b |F| r_pin / r_roller. The wheel's and the roller's rolling resistances are
+the one rubber contact rolling two ways, over the roller's length as the wheel turns (r Omega)
+and around it as the roller spins (rho): their power is N |(c_w r Omega, c_r rho)|, the two
+components of one vector (an elliptic law: each alone as before, together less than their sum).
 With s = 0 every wheel speed is the inverse kinematics of the body's twist, which fixes the
 axes: a = (1, -1) / sqrt(2) for FL and RR, (1, 1) / sqrt(2) for FR and RL. Driving straight
 ahead the rollers do not spin (rho = 0); driving sideways every roller spins at sqrt(2) v / r_r:
@@ -74,19 +81,22 @@ class Contact:
     beta: tuple[float, float, float]
     """d rho / d (u, v, w): how it spins the roller."""
     grip: float
-    """mu N: the most the floor gives along the roller's axis [N]."""
-    roller_drag: float
-    """c_b N: the roller's rolling resistance and bearing friction [N]."""
-    rolling_drag: float
-    """c_w N r: the wheel's rolling resistance [Nm]."""
+    """mu N: the most the floor gives at the contact [N]."""
+    load: float
+    """N, the wheel's normal load [N]."""
+    rolling: float
+    """c_w N: the wheel's rolling resistance, as a force at its rim [N]."""
+    roller_rolling: float
+    """c_r N: the roller's rolling resistance [N]."""
+    bearing: float
+    """mu_b r_pin / r_roller: the roller bearing's friction at the contact per newton of the
+    contact's force [-]."""
 
 
 def contacts(scenario: config.Scenario) -> list[Contact]:
     """The four contacts, in wheel order."""
     robot, plant = scenario.robot, scenario.plant
-    roller = plant.roller_rolling_resistance + (
-        plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
-    )
+    bearing = plant.roller_bearing_friction * plant.roller_pin_radius / plant.roller_radius
     result = []
     for wheel, load in zip(WHEELS, normal_loads(scenario), strict=True):
         x, y = wheel_position(robot, wheel)
@@ -97,8 +107,10 @@ def contacts(scenario: config.Scenario) -> list[Contact]:
             (ax, ay, -ax * y + ay * x),
             (bx, by, -bx * y + by * x),
             plant.friction_coefficient * load,
-            roller * load,
-            plant.rolling_resistance * load * robot.wheel_radius,
+            load,
+            plant.rolling_resistance * load,
+            plant.roller_rolling_resistance * load,
+            bearing,
         )  # fmt: skip
         result.append(contact)
     return result

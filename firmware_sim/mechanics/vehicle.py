@@ -12,10 +12,11 @@ rigid-body model, written at the wheels' centre):
 where (Fx, Fy, Mz) sums the floor's forces at the four contacts (:mod:`.contact`) and the
 disturbance; each wheel turns as
 
-    (J_w + G^2 J_rotor) Omega_i' = G tau_i - G f_m(G Omega_i) - c_w N_i r - r F_x,i
+    (J_w + G^2 J_rotor) Omega_i' = G tau_i - G f_m(G Omega_i) - r F_w,i - r F_x,i
 
 (tau_i the motor's torque, f_m the motor's and gearbox's friction at the motor shaft, the
-wheel's rolling resistance, and the floor's force on the roller along x). The floor's
+wheel's rolling resistance F_w (combined with the roller's as one vector, :mod:`.contact`),
+and the floor's force on the roller along x). The floor's
 friction is stiff (it sticks within ``plant.slip_velocity``), and so is an ODrive's velocity
 loop: each step is linearly implicit (the forces and the loops' torques linearized at the
 step's start and taken at its end), which reduces to one symmetric positive definite 3 x 3
@@ -96,10 +97,13 @@ class Vehicle:
             _step_constants(c, self.r, gear * d, gear)
             for c, d in zip(self.contacts, self.directions, strict=True)
         ]
-        """Per wheel, what a step needs: the contact's alpha and beta, r a_x and r b_x, its grip
-        and roller resistance [N], its rolling resistance [Nm], the gear signed by the motor's
-        direction, the gear, the wheel radius."""
+        """Per wheel, what a step needs: the contact's alpha and beta, r a_x and r b_x, its grip,
+        normal load and rolling resistances [N], its bearing's coefficient, the gear signed by
+        the motor's direction, the gear, the wheel radius."""
         self._terms: list[tuple[float, ...]] = [()] * 4
+        self.contact_force = [(0.0, 0.0)] * 4
+        """Each contact's floor force at the end of the last step, (F_a, F_b) along the roller's
+        axis and its rolling direction [N]: with the normal load, what its bearing carries."""
         self._viscous2 = gear * gear * drive.viscous_friction
         """The motor's viscous friction at the wheel [Nm s/rad]."""
         self._coulomb1 = gear * drive.coulomb_friction
@@ -161,32 +165,55 @@ class Vehicle:
         qz = cx * fy - cy * fx + mz - m * w * (cx * u + cy * v)
         m00, m01, m02, m11, m12, m22 = self._mass_matrix
         rx = ry = rz = 0.0  # the h^2 sum c g / d of the eliminated wheels
-        terms = self._terms
+        terms, last = self._terms, self.contact_force
         for i, wheel in enumerate(self._wheels):
-            a0, a1, a2, b0, b1, b2, rax, rbx, grip, drag, rolling, gear_dir, gear, r = wheel
+            (a0, a1, a2, b0, b1, b2, rax, rbx, grip, load, c_w, c_r, bearing, gear_dir, gear,
+             r) = wheel  # fmt: skip
             om = omega[i]
             s = a0 * u + a1 * v + a2 * w - rax * om
             rho = b0 * u + b1 * v + b2 * w - rbx * om
             # Regularized Coulomb forces, -bound tanh(speed / smoothing), taken at the step's end
             # through their secant slope force / speed: the floor's grip along the roller's
-            # axis, the roller's resistance (and below, the motor's friction and the rolling
-            # resistance). Not the tangent: where friction saturates the tangent is flat, the
+            # axis, the roller's bearing, the rolling resistances (and below, the motor's
+            # friction). Not the tangent: where friction saturates the tangent is flat, the
             # force acts at full strength for the whole step, and a step that brings the speed
             # through zero overshoots to where the force flips: the step chatters. Through its
             # secant the force is a damper for the step, which brings the speed toward zero and
             # never past it, and never more than the bound.
-            x = s / vs
-            if -1e-6 < x < 1e-6:
-                fa, ka = -grip * x, -grip / vs
+            #
+            # The rolling resistances, the wheel's (over the roller's length, q1 = r Omega)
+            # and the roller's (around it, rho) as one vector: F_j = -k_j q_j, the power
+            # N |(c_w q1, c_r rho)| tanh(|(q1, rho)| / vs).
+            q1 = r * om
+            speed = math.hypot(q1, rho)
+            magnitude = math.hypot(c_w * q1, c_r * rho)
+            if magnitude < 1e-300:
+                k1, k2 = c_w / vs, c_r / vs
             else:
-                fa = -grip * tanh(x)
-                ka = fa / s
+                phi = tanh(speed / vs) / magnitude
+                k1, k2 = c_w * c_w * phi, c_r * c_r * phi
+            # The roller's bearing, loaded by the contact's force of the last step.
+            fa_last, fb_last = last[i]
+            bound = bearing * math.sqrt(load * load + fa_last * fa_last + fb_last * fb_last)
             x = rho / vs
             if -1e-6 < x < 1e-6:
-                fb, kb = -drag * x, -drag / vs
+                fb, kb = -bound * x - k2 * rho, -bound / vs - k2
             else:
-                fb = -drag * tanh(x)
+                fb = -bound * tanh(x) - k2 * rho
                 kb = fb / rho
+            # The friction circle: what the roller's resistance takes of mu N along its rolling
+            # direction is not there along its axis (nor more than mu N along it).
+            if fb * fb >= grip * grip:
+                scale = grip / abs(fb) if fb != 0.0 else 0.0
+                fb, kb, axis_grip = fb * scale, kb * scale, 0.0
+            else:
+                axis_grip = math.sqrt(grip * grip - fb * fb)
+            x = s / vs
+            if -1e-6 < x < 1e-6:
+                fa, ka = -axis_grip * x, -axis_grip / vs
+            else:
+                fa = -axis_grip * tanh(x)
+                ka = fa / s
             # The motor's torque at the wheel, affine in Omega (A + B Omega) or saturated.
             law = laws[i]
             if law.powered:
@@ -201,7 +228,8 @@ class Vehicle:
                     big_a, big_b = gear_dir * law.offset, gear_dir * slope
             else:
                 big_a = big_b = 0.0
-            # Motor and gearbox friction, and the wheel's rolling resistance, at the wheel.
+            # Motor and gearbox friction at the wheel; the wheel's rolling resistance (above)
+            # as its torque r F_1.
             speed = gear * om
             x = speed / smoothing
             if -1e-6 < x < 1e-6:
@@ -211,12 +239,7 @@ class Vehicle:
                 f = coulomb1 * tanh(x)
                 t_friction = viscous2 * om + f
                 k_friction = viscous2 + f / om
-            x = r * om / vs
-            if -1e-6 < x < 1e-6:
-                t_rolling, k_rolling = rolling * x, rolling * r / vs
-            else:
-                t_rolling = rolling * tanh(x)
-                k_rolling = t_rolling / om
+            t_rolling, k_rolling = k1 * r * q1, k1 * r * r
             g = big_a + big_b * om - t_friction - t_rolling - fa * rax - fb * rbx
             d = inertia - h * (big_b - k_friction - k_rolling + ka * rax * rax + kb * rbx * rbx)
             # dg/dV = dQ/dOmega: how the wheel and the body pull on each other
@@ -253,7 +276,8 @@ class Vehicle:
         )  # fmt: skip
         powers, slips, spins = self.power, self.slip, self.rolling_speed
         for i, wheel in enumerate(self._wheels):
-            a0, a1, a2, b0, b1, b2, rax, rbx, _, _, _, gear_dir, _, _ = wheel
+            a0, a1, a2, b0, b1, b2, rax, rbx = wheel[:8]
+            gear_dir = wheel[13]
             (g, d, e0, e1, e2, s, rho, fa, ka, fb, kb, big_a, big_b, t_friction, k_friction,
              t_rolling, k_rolling) = terms[i]  # fmt: skip
             om = omega[i]
@@ -264,8 +288,10 @@ class Vehicle:
             drho = b0 * du + b1 * dv + b2 * dw - rbx * dom
             # Work over the step of each force as applied (linearized at the step's end), at
             # the midpoint velocities: the step's kinetic energy change is exactly their sum.
-            slip -= (fa + ka * ds) * (s + 0.5 * ds)
-            roller -= (fb + kb * drho) * (rho + 0.5 * drho)
+            fa1, fb1 = fa + ka * ds, fb + kb * drho
+            last[i] = (fa1, fb1)
+            slip -= fa1 * (s + 0.5 * ds)
+            roller -= fb1 * (rho + 0.5 * drho)
             friction += (t_friction + k_friction * dom) * mid
             rolling_loss += (t_rolling + k_rolling * dom) * mid
             tau = (big_a + big_b * om1) / gear_dir
@@ -327,7 +353,10 @@ def _step_constants(
 ) -> tuple[float, ...]:  # fmt: skip
     """The constants :meth:`Vehicle.step` reads of one wheel, in one tuple (Vehicle._wheels)."""
     r_ax, r_bx = r * c.ax, r * c.bx
-    return (*c.alpha, *c.beta, r_ax, r_bx, c.grip, c.roller_drag, c.rolling_drag, gear_dir, gear, r)
+    return (
+        *c.alpha, *c.beta, r_ax, r_bx, c.grip, c.load, c.rolling, c.roller_rolling, c.bearing,
+        gear_dir, gear, r,
+    )  # fmt: skip
 
 
 def _solve_sym3(
