@@ -411,8 +411,20 @@ def _speeds(text: str) -> tuple[float, ...]:
     return speeds
 
 
+def _workers(text: str) -> int:
+    """argparse type: a count of processes, 1 to 64."""
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a whole number") from None
+    if not 1 <= count <= 64:
+        raise argparse.ArgumentTypeError(f"{text!r}: 1 to 64")
+    return count
+
+
 def _energy(args: argparse.Namespace) -> int:
-    from deploy.tools.energy import SPEEDS, as_json, energy_table, format_table
+    from deploy.tools.energy import SPEEDS, as_json, energy_table, format_table, ratios
+    from deploy.tools.saving import saving
 
     scenario = config.load(args.config)
     name = Path(args.config).name
@@ -423,7 +435,22 @@ def _energy(args: argparse.Namespace) -> int:
 
     rows = energy_table(scenario, speeds, progress=progress)
     print(format_table(rows))
-    _write_json(args.json, as_json(rows))
+    result = as_json(rows)
+    progress("the modes' saving (the schedule against the run held dexterous)")
+    result["saving"] = _saving_line(saving(scenario.model_dump(mode="json")), name)
+    print(result["saving"])
+    if args.ranges:
+        from deploy.tools.energy_ranges import ratio_spreads, saving_spread
+
+        progress(f"over the parameters' ranges ({args.workers} workers)")
+        spreads = ratio_spreads(scenario, sorted(ratios(rows)), args.workers)
+        result["ranges"] = {s.name: s.text() for s in spreads}
+        for spread in spreads:
+            print(f"sideways / forward at {spread.name}: {spread.text()}")
+        spread = saving_spread(scenario, args.workers)
+        result["ranges"]["saving"] = spread.text(1, 100.0, " %")
+        print(f"the modes' saving: {result['ranges']['saving']}")
+    _write_json(args.json, result)
     if args.figure:
         from deploy.tools.energy import direction_figure, direction_sweep
 
@@ -431,6 +458,18 @@ def _energy(args: argparse.Namespace) -> int:
         path = direction_figure(sweep, Path(args.figure), f"{name}: steady motion over the bus")
         print(f"wrote {path}")
     return 0
+
+
+def _saving_line(result: Any, name: str) -> str:
+    """One line of a deploy.tools.saving.Saving."""
+    if not result.reported:
+        return f"the modes' saving on {name}: not reported (the held-dexterous run left the path)"
+    span = "the whole run" if result.whole else f"{result.start:.1f} to {result.end:.1f} s"
+    return (
+        f"the modes' saving on {name}: {100 * result.share:.1f} % ({result.scheduled:.0f} J "
+        f"against {result.held:.0f} J held dexterous, over {span}; the paths "
+        f"{1e3 * result.apart:.1f} mm RMS apart)"
+    )
 
 
 def _identify(args: argparse.Namespace) -> int:
@@ -812,6 +851,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="also draw power and energy per metre against the direction of travel (0 to 180 "
         "deg in 15 deg steps: 13 runs a speed more)",
+    )
+    energy.add_argument(
+        "--ranges",
+        action="store_true",
+        help="also the ratio and the saving over the parameters' ranges (each parameter at "
+        "each end: minutes)",
+    )
+    energy.add_argument(
+        "--workers", type=_workers, default=1, help="processes for --ranges (default 1)"
     )
     energy.set_defaults(handler=_energy)
 

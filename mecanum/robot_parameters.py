@@ -26,7 +26,10 @@ class Range:
     scale: float = 1.0
     """The table's number per SI unit (1e3: millimetres)."""
     energy: bool = True
-    """Whether the energy the drives draw depends on it (False: not carried into the ratio)."""
+    """Carried into the ratio and the saving; False where steady motion does not depend on it
+    (the inertias; the floor's grip, which no roller exhausts there) or its range moves the
+    energy by under 0.2 % (the torque constant's, through the copper loss; the bus voltage,
+    which the energy drawn does not depend on)."""
 
     def text(self) -> str:
         unit = f" {self.unit}" if self.unit else ""
@@ -60,7 +63,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter(
         "yaw inertia", "`plant.yaw_inertia`", "1.08 kg m^2",
         "derived: a uniform 0.6 x 0.4 m plate of 25 kg, m (a^2 + b^2) / 12",
-        (Range("plant.yaw_inertia", 0.87, 1.30, "kg m^2"),),
+        (Range("plant.yaw_inertia", 0.87, 1.30, "kg m^2", energy=False),),
         "the same plate over the mass's range",
     ),
     Parameter(
@@ -80,7 +83,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         "wheel inertia", "`plant.wheel_inertia`", "7e-4 kg m^2",
         "estimate: a 0.45 kg aluminium 100 mm Mecanum wheel, its rollers at the rim: about "
         "0.6 m r^2",
-        (Range("plant.wheel_inertia", 5e-4, 1e-3, "kg m^2"),),
+        (Range("plant.wheel_inertia", 5e-4, 1e-3, "kg m^2", energy=False),),
         "0.35 to 0.6 kg wheels, 0.55 to 0.65 m r^2",
     ),
     Parameter(
@@ -94,7 +97,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter(
         "roller-floor friction", "`plant.friction_coefficient`", "0.7",
         "AndyMark's published coefficient for its Mecanum wheels' rubber rollers",
-        (Range("plant.friction_coefficient", 0.5, 0.9),),
+        (Range("plant.friction_coefficient", 0.5, 0.9, energy=False),),
         "rubber on other dry hard floors (config/slippery.yaml is the wet floor, 0.3)",
     ),
     Parameter(
@@ -139,7 +142,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter(
         "torque constant", "`drive.torque_constant`", "0.0551 Nm/A",
         "ODrive's Kt = 8.27 / KV for the D6374 150 KV; a bench measured 0.0551 and 0.0558 Nm/A",
-        (Range("drive.torque_constant", 0.0551, 0.0558, "Nm/A"),),
+        (Range("drive.torque_constant", 0.0551, 0.0558, "Nm/A", energy=False),),
         "the bench's two figures",
     ),
     Parameter(
@@ -152,7 +155,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         "rotor inertia", "`drive.rotor_inertia`", "1.7e-4 kg m^2",
         "the D6374 bench's spin-up and coast-down measurement (170 to 175, printed as g mm^2; "
         "kg mm^2 is the scale of a 63 mm rotor)",
-        (Range("drive.rotor_inertia", 1.7e-4, 1.75e-4, "kg m^2"),),
+        (Range("drive.rotor_inertia", 1.7e-4, 1.75e-4, "kg m^2", energy=False),),
         "the bench's two figures",
     ),
     Parameter(

@@ -1,13 +1,15 @@
-"""The README's tables of the simulated robot: tracking on both plants, the modes' saving, the
-noise on the dynamic plant, and the energy of steady motion in each direction.
+"""The README's tables of the simulated robot: its parameters with their ranges, tracking on
+both plants, the modes' saving on the same path, the noise on the dynamic plant, the energy of
+steady motion in each direction, and the ratio and the saving over the parameters' ranges.
 
-    .venv/bin/python docs/figures/plant_cases.py     # prints the first three
+    .venv/bin/python docs/figures/plant_cases.py     # prints the tracking, saving, noise tables
     .venv/bin/python docs/generate.py plant-tracking plant-saving plant-noise energy-direction
 
 Lockstep runs of the shipped paper scenarios (config/circle.yaml, config/line.yaml): on the
 dynamic plant as shipped (with what identify measured on it) and on the kinematic plant (with
-its lag, J / vel_gain); the paper's sigma schedule against the same run held dexterous; the
-paper's noise in both readings. Prints markdown tables.
+its lag, J / vel_gain); the paper's sigma schedule against the same run held dexterous,
+compared where both drove the same path (deploy/tools/saving.py); the paper's noise in both
+readings. Prints markdown tables.
 """
 
 from __future__ import annotations
@@ -70,39 +72,82 @@ def tracking_table() -> str:
     return "\n".join(lines)
 
 
-def row(name: str, label: str, s: dict[str, Any]) -> str:
+def saving_table() -> str:
+    """The modes' saving on the same path (deploy/tools/saving.py)."""
+    from deploy.tools.saving import saving
+
+    lines = [
+        "| scenario | compared over | the schedule [J] | held dexterous [J] "
+        "| paths apart, RMS [mm] | saving |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in SCENARIOS:
+        s = saving(shipped(name))
+        stopped = (
+            f"; held dexterous, the slip guard stopped it ({s.held_stop.split(':')[0]}): "
+            "run again with `slip_limit: null`"
+            if s.held_stop
+            else ""
+        )
+        if not s.reported:
+            lines.append(
+                f"| `config/{name}.yaml` | no span of half the run on the same path{stopped} "
+                "| | | | not reported |"
+            )
+            continue
+        span = "the whole run" if s.whole else f"{s.start:.1f} to {s.end:.1f} s"
+        lines.append(
+            f"| `config/{name}.yaml` | {span}{stopped} | {s.scheduled:.0f} | {s.held:.0f} | "
+            f"{1e3 * s.apart:.2f} | {100 * s.share:.1f} % |"
+        )
+    return "\n".join(lines)
+
+
+RANGE_SPEED = 0.5
+"""[m/s] the ratio's range in the README (``mecanum-hil energy --ranges``: every speed)."""
+
+
+def _range_line(label: str, spread: Any, digits: int, scale: float, unit: str) -> str:
+    deciding = ", ".join(
+        f"`{key}` {scale * moved:+.{digits}f}{unit}" for key, moved in spread.deciding()
+    )
     return (
-        f"| `config/{name}.yaml` | {label} | {s['energy_measured']:.0f} | "
-        f"{s['energy']:.0f} | {mm(s['rms_position_error'])} |"
+        f"| {label} | {scale * spread.nominal:.{digits}f}{unit} | "
+        f"{scale * spread.low:.{digits}f} to {scale * spread.high:.{digits}f}{unit} | "
+        f"{deciding} |"
     )
 
 
-def saving_table() -> str:
+RANGE_HEADER = (
+    "| figure | nominal | range | decided by (high end minus low end) |\n|---|---|---|---|\n"
+)
+
+
+def ratio_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
+    """The ratio at RANGE_SPEED at the nominal parameters and over their ranges."""
+    from deploy.tools.energy_ranges import ratio_spreads
+
+    scenario = config.load(ROOT / "config" / "circle.yaml")
     lines = [
-        "| scenario | sigma | measured [J] | proxy [J] | rms error [mm] |",
-        "|---|---|---|---|---|",
+        _range_line(f"sideways / forward at {s.name}", s, 2, 1.0, "")
+        for s in ratio_spreads(scenario, [RANGE_SPEED], workers)
     ]
-    for name in SCENARIOS:
-        base: dict[str, Any] = {**shipped(name), "noise": None}
-        held = {**base, "sigma": {"initial": 1, "switches": []}}
-        a, b = lockstep(base), lockstep(held)
-        lines.append(row(name, "the paper's schedule", a))
-        if b["stop_reason"] is None:
-            lines.append(row(name, "dexterous throughout", b))
-        else:
-            # The slip guard's stop is the answer on a robot; the energy needs the whole run.
-            lines.append(
-                f"| `config/{name}.yaml` | dexterous throughout | stopped at "
-                f"{b['duration']:.2f} s: {b['stop_reason'].split(':')[0]} | | |"
-            )
-            unguarded = {**held, "controller": {**base["controller"], "slip_limit": None}}
-            b = lockstep(unguarded)
-            lines.append(row(name, "dexterous throughout, `slip_limit: null`", b))
-        lines.append(
-            f"| | saving | {100 * (1 - a['energy_measured'] / b['energy_measured']):.1f} % | "
-            f"{100 * (1 - a['energy'] / b['energy']):.1f} % | |"
-        )
-    return "\n".join(lines)
+    return RANGE_HEADER + "\n".join(lines) + "\n", []
+
+
+def saving_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
+    """The circle's saving at the nominal parameters and over their ranges."""
+    from deploy.tools.energy_ranges import saving_spread
+
+    spread = saving_spread(config.load(ROOT / "config" / "circle.yaml"), workers)
+    line = _range_line("the modes' saving, `config/circle.yaml`", spread, 1, 100.0, " %")
+    return RANGE_HEADER + line + "\n", []
+
+
+def parameters_table(outcomes: Any) -> str:
+    from mecanum.robot_parameters import table
+
+    return table() + "\n"
 
 
 def noise_table() -> str:
@@ -154,6 +199,23 @@ def _alone(table: Any) -> Any:
 
 
 BLOCKS = [
+    Block(
+        "plant-parameters",
+        "the default robot's parameters, their ranges and sources",
+        table=parameters_table,
+    ),
+    Block(
+        "energy-ranges",
+        "the sideways/forward ratio over the parameters' ranges",
+        campaign=ratio_ranges,
+        cheap=False,
+    ),
+    Block(
+        "saving-ranges",
+        "the modes' saving over the parameters' ranges",
+        campaign=saving_ranges,
+        cheap=False,
+    ),
     Block(
         "plant-tracking",
         "the shipped scenarios on both plants",
