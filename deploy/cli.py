@@ -461,7 +461,7 @@ def _energy(args: argparse.Namespace) -> int:
 
 
 def _saving_line(result: Any, name: str) -> str:
-    """One line of a deploy.tools.saving.Saving."""
+    """One line of a Saving (deploy/tools/saving.py)."""
     if not result.reported:
         return f"the modes' saving on {name}: not reported (the held-dexterous run left the path)"
     span = "the whole run" if result.whole else f"{result.start:.1f} to {result.end:.1f} s"

@@ -58,7 +58,7 @@ class EnergyRow:
     """[m] or [rad] over the window (true pose)."""
     stop_reason: str | None
     account: dict[str, float]
-    """The plant's energy account over the window (ACCOUNT_KEYS of firmware_sim.mechanics),
+    """The plant's energy account over the window (ACCOUNT_KEYS of firmware_sim/mechanics/),
     per metre (per radian) [J/m]: where the energy the drives drew went."""
     run_account: dict[str, float]
     """The plant's account over the whole run [J], its start and stop included."""
