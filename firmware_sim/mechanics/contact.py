@@ -21,6 +21,8 @@ the contact is mu_b |F| r_pin / r_roller. The wheel's and the roller's rolling r
 the one rubber contact rolling two ways, over the roller's length as the wheel turns (r Omega)
 and around it as the roller spins (rho): their power is N |(c_w r Omega, c_r rho)|, the two
 components of one vector (an elliptic law: each alone as before, together less than their sum).
+The bearing's load is the contact's force of the step before (explicit: it changes slowly).
+
 With s = 0 every wheel speed is the inverse kinematics of the body's twist, which fixes the
 axes: a = (1, -1) / sqrt(2) for FL and RR, (1, 1) / sqrt(2) for FR and RL. Driving straight
 ahead the rollers do not spin (rho = 0); driving sideways every roller spins at sqrt(2) v / r_r:
