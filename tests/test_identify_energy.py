@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import yaml
 
@@ -9,8 +11,8 @@ from deploy.bus.buses import TappedBus
 from deploy.bus.buslog import BusLog
 from deploy.cli import main
 from deploy.tools.energy import energy_table, ratios
-from deploy.tools.identify_energy import identify_energy, write_scenario, written_values
-from deploy.tools.losses import PARAMETERS, Leg, fit, true_roller_loss
+from deploy.tools.identify_energy import identify_energy, plan, write_scenario, written_values
+from deploy.tools.losses import PARAMETERS, Leg, Losses, fit, power, true_bearing
 from mecanum import config
 from mecanum.loads import GRAVITY
 from tests.conftest import CONFIG
@@ -47,7 +49,7 @@ def truth(robot: config.Scenario) -> dict[str, float]:
         "viscous_friction": drive.viscous_friction,
         "coulomb_friction": drive.coulomb_friction,
         "rolling_resistance": plant.rolling_resistance,
-        "roller_loss": true_roller_loss(plant),
+        "roller_bearing": true_bearing(plant),
     }
 
 
@@ -116,9 +118,22 @@ def test_without_a_stand_the_sum_is_fitted_written_and_the_drives_stop(tmp_path)
     )  # fmt: skip
     assert written.drive.coulomb_friction == pytest.approx(lumped, rel=0.05)
     assert written.plant.rolling_resistance == 0.0
-    assert true_roller_loss(written.plant) == pytest.approx(
-        true_roller_loss(scenario.plant), rel=0.05
-    )
+    assert written.plant.roller_rolling_resistance == scenario.plant.roller_rolling_resistance
+    # The bearing carries what the sum overstates where the rollers spin (the rolling
+    # resistances add as a vector): sideways, per N |v| and wheel, sqrt(2) c_b + |(c_w,
+    # sqrt(2) c_r)| = c_w + sqrt(2) (c_r + c_b') (the wheel's part in the Coulomb friction)
+    plant = scenario.plant
+    c_w, c_r = plant.rolling_resistance, plant.roller_rolling_resistance
+    vector = math.hypot(c_w, math.sqrt(2.0) * c_r) - c_w - math.sqrt(2.0) * c_r
+    effective = true_bearing(plant) + vector / math.sqrt(2.0)
+    assert true_bearing(written.plant) == pytest.approx(effective, rel=0.05)
+    # and with it the written scenario's energy is the robot's
+    both = [
+        energy_table(s, SPEEDS, BOTH, settle=SETTLE, window=WINDOW) for s in (scenario, written)
+    ]
+    for a, b in zip(*both, strict=True):
+        assert a.stop_reason is None and b.stop_reason is None
+        assert b.per_unit == pytest.approx(a.per_unit, rel=0.05), (a.direction, a.speed)
     assert written.trajectory == scenario.trajectory  # the rest as it was
 
 
@@ -146,18 +161,29 @@ def test_bad_identification_keys_are_refused(section):
 
 
 def test_the_fit_recovers_exact_data_and_lumps_without_a_stand():
-    theta = (1e-4, 0.03, 0.01, 0.05)
-    rows = [("stand", (400.0 * s * s, 20.0 * s, 0.0, 0.0)) for s in (1.0, 2.0, 4.0)]
-    rows += [("forward", (400.0 * s * s, 20.0 * s, 12.0 * s, 0.0)) for s in (1.0, 2.0, 4.0)]
-    rows += [("sideways", (400.0 * s * s, 20.0 * s, 12.0 * s, 17.0 * s)) for s in (1.0, 2.0)]
-    legs = [
-        Leg(m, 0.25, sum(t * x for t, x in zip(theta, r, strict=True)), 0.0, r, 4) for m, r in rows
-    ]
-    result = fit(legs)
-    for name, value in zip(PARAMETERS, theta, strict=True):
-        assert result.estimates[name].value == pytest.approx(value, rel=1e-9)
-    floor = fit([leg for leg in legs if leg.motion != "stand"])
+    scenario = told()
+    losses = Losses(1e-4, 0.03, 0.012, 0.027, 0.06)
+
+    def legs(truth: Losses) -> list[Leg]:
+        result = []
+        for on_stand in (True, False):
+            for leg in plan(scenario, on_stand):
+                p = power(scenario, leg.motor, on_stand, truth)
+                result.append(Leg(leg.motion, leg.speed, p, p, leg.motor, 4))
+        return result
+
+    result = fit(legs(losses), scenario)
+    assert result.rms_relative < 1e-12
+    for name in PARAMETERS:
+        assert result.estimates[name].value == pytest.approx(getattr(losses, name), rel=1e-9)
+    # without a stand and without the roller's rolling resistance (the wheel's then adds to
+    # the drivetrain's Coulomb friction in every motion), N c_w r / G lumped into c exactly
+    held = scenario.plant.model_copy(update={"roller_rolling_resistance": 0.0})
+    unheld = scenario.model_copy(update={"plant": held})
+    bare = Losses(1e-4, 0.03, 0.012, 0.0, 0.06)
+    floor = fit([leg for leg in legs(bare) if leg.motion != "stand"], unheld)
     assert not floor.separated and floor.estimates["rolling_resistance"] is None
-    # forward: 20 c + 12 c_w lumped into the column of sum |w|
-    lumped = floor.estimates["coulomb_friction"].value
-    assert lumped == pytest.approx(theta[1] + theta[2] * 12.0 / 20.0, rel=1e-9)
+    load = scenario.plant.mass * GRAVITY / 4
+    lumped = 0.03 + 0.012 * load * scenario.robot.wheel_radius / scenario.robot.gear_ratio
+    assert floor.estimates["coulomb_friction"].value == pytest.approx(lumped, rel=1e-9)
+    assert floor.estimates["roller_bearing"].value == pytest.approx(0.06, rel=1e-9)

@@ -35,7 +35,6 @@ from deploy.tools.losses import (
     fit,
     kinetic_energy,
     proxy,
-    regressors,
     roller_keys,
 )
 from mecanum import config
@@ -139,6 +138,7 @@ class _Window:
     """What a leg's window collects."""
 
     sums: list[float] = field(default_factory=lambda: [0.0] * 4)
+    """The encoders' speeds summed over the periods [rev/s], wheel order."""
     periods: int = 0
     first: tuple[float, float] | None = None
     """(time [s], kinetic energy [J]) at the first period."""
@@ -249,7 +249,7 @@ class EnergyNode:
 
     def _sample(self, window: _Window) -> None:
         speeds = [self.bank.drives[n].velocity for n in self.nodes]
-        for i, x in enumerate(regressors(self.scenario, speeds, self.on_stand)):
+        for i, x in enumerate(speeds):
             window.sums[i] += x
         window.periods += 1
         window.last = (self._now, kinetic_energy(self.scenario, speeds, self.on_stand))
@@ -360,7 +360,7 @@ def identify_energy(
             raise SafetyError(f"identify --energy stopped: {node.stop_reason}")
         legs.extend(node.results)
         idle = idle and node.confirmed_idle
-    return EnergyIdentification(fit(legs), idle)
+    return EnergyIdentification(fit(legs, scenario), idle)
 
 
 def _lockstep(robot: config.Scenario, node: EnergyNode, channel: str) -> None:
@@ -399,7 +399,7 @@ def written_values(result: LossFit, scenario: config.Scenario) -> dict[str, dict
     }
     plant = {
         "rolling_resistance": result.value("rolling_resistance"),
-        **roller_keys(scenario, result.value("roller_loss")),
+        **roller_keys(scenario, result.value("roller_bearing")),
     }
     p = proxy(result, scenario)
     energy = {
@@ -437,10 +437,10 @@ def format_fit(result: EnergyIdentification, scenario: config.Scenario) -> str:
         "| leg | speed [m/s] | mechanical [W] | electrical [W] | model [W] |",
         "|---|---|---|---|---|",
     ]
-    for leg in fitted.legs:
+    for leg, model in zip(fitted.legs, fitted.predicted, strict=True):
         lines.append(
             f"| {leg.motion} | {leg.speed:+g} | {leg.mechanical:.3f} | {leg.electrical:.3f} | "
-            f"{fitted.predict(leg):.3f} |"
+            f"{model:.3f} |"
         )
     lines += [
         "",
@@ -454,7 +454,12 @@ def format_fit(result: EnergyIdentification, scenario: config.Scenario) -> str:
             lines.append(
                 f"| {name} | {estimate.value:.5g} | +/- {estimate.half_width:.2g} | {UNITS[name]} |"
             )
-    lines.append(f"fit: RMS relative residual {100 * fitted.rms_relative:.2f} %")
+    lines.append(
+        f"fit: RMS relative residual {100 * fitted.rms_relative:.2f} % ({fitted.iterations} "
+        "fixed-point steps); plant.roller_rolling_resistance held at the scenario's "
+        f"{scenario.plant.roller_rolling_resistance:g} (steady motion does not tell it from "
+        "the bearing's friction)"
+    )
     if not fitted.separated:
         lines.append(
             "no stand phase: the drivetrain's Coulomb friction and the wheels' rolling "

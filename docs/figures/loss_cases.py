@@ -39,13 +39,13 @@ BOTH: dict[str, float | None] = {"forward": 0.0, "sideways": 90.0}
 
 
 def true_parameters(robot: config.Scenario) -> dict[str, float]:
-    from deploy.tools.losses import true_roller_loss
+    from deploy.tools.losses import true_bearing
 
     return {
         "viscous_friction": robot.drive.viscous_friction,
         "coulomb_friction": robot.drive.coulomb_friction,
         "rolling_resistance": robot.plant.rolling_resistance,
-        "roller_loss": true_roller_loss(robot.plant),
+        "roller_bearing": true_bearing(robot.plant),
     }
 
 
