@@ -457,8 +457,8 @@ def format_fit(result: EnergyIdentification, scenario: config.Scenario) -> str:
     lines.append(
         f"fit: RMS relative residual {100 * fitted.rms_relative:.2f} % ({fitted.iterations} "
         "fixed-point steps); plant.roller_rolling_resistance held at the scenario's "
-        f"{scenario.plant.roller_rolling_resistance:g} (steady motion does not tell it from "
-        "the bearing's friction)"
+        f"{scenario.plant.roller_rolling_resistance:g} (steady motion tells it from the "
+        "bearing's friction only through the rolling resistances' vector sum)"
     )
     if not fitted.separated:
         lines.append(
