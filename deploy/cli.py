@@ -482,8 +482,20 @@ def _speeds(text: str) -> tuple[float, ...]:
     return speeds
 
 
+def _workers(text: str) -> int:
+    """argparse type: a count of processes, 1 to 64."""
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a whole number") from None
+    if not 1 <= count <= 64:
+        raise argparse.ArgumentTypeError(f"{text!r}: 1 to 64")
+    return count
+
+
 def _energy(args: argparse.Namespace) -> int:
-    from deploy.tools.energy import SPEEDS, as_json, energy_table, format_table
+    from deploy.tools.energy import SPEEDS, as_json, energy_table, format_table, ratios
+    from deploy.tools.saving import saving
 
     scenario = config.load(args.config)
     name = Path(args.config).name
@@ -494,7 +506,22 @@ def _energy(args: argparse.Namespace) -> int:
 
     rows = energy_table(scenario, speeds, progress=progress)
     print(format_table(rows))
-    _write_json(args.json, as_json(rows))
+    result = as_json(rows)
+    progress("the modes' saving (the schedule against the run held dexterous)")
+    result["saving"] = _saving_line(saving(scenario.model_dump(mode="json")), name)
+    print(result["saving"])
+    if args.ranges:
+        from deploy.tools.energy_ranges import ratio_spreads, saving_spread
+
+        progress(f"over the parameters' ranges ({args.workers} workers)")
+        spreads = ratio_spreads(scenario, sorted(ratios(rows)), args.workers)
+        result["ranges"] = {s.name: s.text() for s in spreads}
+        for spread in spreads:
+            print(f"sideways / forward at {spread.name}: {spread.text()}")
+        spread = saving_spread(scenario, args.workers)
+        result["ranges"]["saving"] = spread.text(1, 100.0, " %")
+        print(f"the modes' saving: {result['ranges']['saving']}")
+    _write_json(args.json, result)
     if args.figure:
         from deploy.tools.energy import direction_figure, direction_sweep
 
@@ -502,6 +529,18 @@ def _energy(args: argparse.Namespace) -> int:
         path = direction_figure(sweep, Path(args.figure), f"{name}: steady motion over the bus")
         print(f"wrote {path}")
     return 0
+
+
+def _saving_line(result: Any, name: str) -> str:
+    """One line of a Saving (deploy/tools/saving.py)."""
+    if not result.reported:
+        return f"the modes' saving on {name}: not reported (the held-dexterous run left the path)"
+    span = "the whole run" if result.whole else f"{result.start:.1f} to {result.end:.1f} s"
+    return (
+        f"the modes' saving on {name}: {100 * result.share:.1f} % ({result.scheduled:.0f} J "
+        f"against {result.held:.0f} J held dexterous, over {span}; the paths "
+        f"{1e3 * result.apart:.1f} mm RMS apart)"
+    )
 
 
 def _identify(args: argparse.Namespace) -> int:
@@ -524,6 +563,12 @@ def _identify(args: argparse.Namespace) -> int:
         def tap(bus: can.BusABC) -> can.BusABC:
             return TappedBus(bus, on_send=lambda m: log.record(m, rx=False), on_recv=log.record)
 
+    if args.energy:
+        try:
+            return _identify_energy(args, scenario, tap)
+        finally:
+            if bus_log is not None:
+                bus_log.close()
     print(
         f"identify {Path(args.config).name}: the robot drives straight ahead and back "
         "(about 1 m each way: clear the floor, or put it on blocks)",
@@ -547,6 +592,51 @@ def _identify(args: argparse.Namespace) -> int:
         write_controller(Path(args.write), result.controller_values())
         print(f"wrote the controller values into {args.write}")
     return 0 if result.confirmed_idle and not result.unconverged else 1
+
+
+def _identify_energy(
+    args: argparse.Namespace,
+    scenario: config.Scenario,
+    tap: Any,
+) -> int:
+    from deploy.tools.identify_energy import (
+        format_fit,
+        identify_energy,
+        write_scenario,
+        written_values,
+    )
+
+    spec = scenario.identification
+    length, width = spec.area
+    print(
+        f"identify --energy {Path(args.config).name}: the robot drives forward, sideways, "
+        f"diagonally and spins, each both ways, within {length:g} x {width:g} m centred on "
+        "where it stands (clear that floor)",
+        file=sys.stderr,
+    )
+
+    def between(on_stand: bool) -> None:
+        where = "on its stand, the wheels free" if on_stand else "on the floor"
+        try:
+            input(f"identify --energy: put the robot {where}, then press Enter ")
+        except EOFError:
+            raise config.ConfigError(
+                f"identify --energy: no operator to put the robot {where} (stdin closed)"
+            ) from None
+
+    def progress(line: str) -> None:
+        print(f"identify --energy: {line}", file=sys.stderr)
+
+    result = identify_energy(
+        scenario, args.interface, args.channel, tap, between=between, progress=progress
+    )
+    print(format_fit(result, scenario))
+    if args.write:
+        values = written_values(result.fit, scenario)
+        write_scenario(Path(args.config), Path(args.write), values)
+        keys = ", ".join(f"{s}.{k}" for s, section in values.items() for k in section)
+        print(f"wrote {args.write}: {Path(args.config).name} with {keys}")
+    return 0 if result.confirmed_idle else 1
 
 
 def _write_json(path: str | None, data: object) -> None:
@@ -916,6 +1006,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="also draw power and energy per metre against the direction of travel (0 to 180 "
         "deg in 15 deg steps: 13 runs a speed more)",
     )
+    energy.add_argument(
+        "--ranges",
+        action="store_true",
+        help="also the ratio and the saving over the parameters' ranges (each parameter at "
+        "each end: minutes)",
+    )
+    energy.add_argument(
+        "--workers", type=_workers, default=1, help="processes for --ranges (default 1)"
+    )
     energy.set_defaults(handler=_energy)
 
     identify_parser = commands.add_parser(
@@ -924,7 +1023,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure the drives' lag, dead time and ramp (the robot drives ahead and back)",
     )
     identify_parser.add_argument(
-        "--write", metavar="FILE", help="set the controller values in FILE"
+        "--write",
+        metavar="FILE",
+        help="set the controller values in FILE; with --energy: write the scenario with the "
+        "fitted losses and the energy proxy to FILE",
+    )
+    identify_parser.add_argument(
+        "--energy",
+        action="store_true",
+        help="identify the losses instead (steady motion within identification.area, and the "
+        "wheels free on a stand first): their parameters, intervals and the energy proxy",
     )
     identify_parser.add_argument("--out", help="directory for can.log")
     identify_parser.set_defaults(handler=_identify)
