@@ -30,12 +30,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return command(argv)
     except KeyboardInterrupt as exc:  # before the command's own handling took over
         from deploy.lifetime import PARENT
+        from mecanum.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
 
         terminated = type(exc).__name__ in ("_TerminatedEarly", "Terminated")
         if PARENT in os.environ:
             # A process a run started, ended by the run while it loads: the run says it, once
             # (as deploy.cli does for its children later on).
-            return 0 if terminated else 128 + signal.SIGINT
+            return 0 if terminated else EXIT_INTERRUPTED
         name = "SIGTERM" if terminated else "SIGINT"
         sys.stderr.write(f"mecanum-hil: interrupted by {name} while starting\n")
-        return 128 + (signal.SIGTERM if terminated else signal.SIGINT)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED

@@ -5,6 +5,10 @@ The CLI turns any :class:`MecanumHilError` into a one-line message and exit code
 
 ERROR_EXIT_STATUS = 2
 """The command's exit status for a :class:`MecanumHilError`."""
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+"""The command's exit status when SIGINT (Ctrl-C) or SIGTERM ended it: 128 + the signal's
+number, as a shell reports a process a signal ended."""
 
 
 class MecanumHilError(Exception):

@@ -8,6 +8,7 @@ the scenario with its values set and is validated by the scenario schema before 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import math
 import re
@@ -267,3 +268,19 @@ def load(path: str | Path) -> Plan:
     if not isinstance(base, dict):
         raise ConfigError(f"{scenario_path.name}: expected a mapping of keys at the top level")
     return plan(sweep, scenario_path, base, path.name)
+
+
+def shortened(campaign: Plan, seconds: float) -> Plan:
+    """``campaign`` with every run ending after ``seconds`` [s], as :func:`config.shortened`
+    cuts one; a combination it cannot cut raises ConfigError naming it."""
+    combinations = []
+    for combination in campaign.combinations:
+        try:
+            scenario = config.validate(combination.scenario, campaign.scenario_path.name)
+            short = config.shortened(scenario, seconds).model_dump(mode="json")
+        except ConfigError as exc:
+            raise ConfigError(
+                f"{campaign.source}: combination {combination.index} ({combination.label()}): {exc}"
+            ) from None
+        combinations.append(Combination(combination.index, combination.values, short))
+    return dataclasses.replace(campaign, combinations=tuple(combinations))

@@ -58,11 +58,11 @@ def test_an_output_path_that_cannot_be_made_is_one_line(capsys, scenario):
 
 
 def test_a_json_file_that_cannot_be_written_is_one_line(tmp_path, capsys):
-    from deploy.cli import _write_json
+    from deploy.commands.common import write_json
     from deploy.record.outputs import OutputError
 
     with pytest.raises(OutputError, match=r"nowhere/rows.json: not written: No such file"):
-        _write_json(str(tmp_path / "nowhere" / "rows.json"), [])
+        write_json(str(tmp_path / "nowhere" / "rows.json"), [])
 
 
 @pytest.mark.parametrize("port", ["-1", "65536", "http"])
