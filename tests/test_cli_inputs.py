@@ -126,9 +126,11 @@ def test_bench_refuses_a_stress_duration_that_is_no_time(capsys, seconds):
 
 
 @pytest.mark.parametrize("seconds", ["-1", "0", "nan"])
-@pytest.mark.parametrize("command", ["run", "simulate", "controller", "check"])
+@pytest.mark.parametrize(
+    "command", ["run", "simulate", "controller", "check", "faults", "firmware-sim", "sweep"]
+)
 def test_a_duration_that_is_no_time_is_refused(tmp_path, capsys, scenario, command, seconds):
-    out = [] if command == "check" else ["--out", str(tmp_path / "o")]
+    out = [] if command in ("check", "faults") else ["--out", str(tmp_path / "o")]
     line = usage_error(capsys, [command, str(scenario), *out, "--duration", seconds])
     assert line == (
         f"mecanum-hil {command}: error: argument --duration: '{seconds}': "
@@ -137,9 +139,9 @@ def test_a_duration_that_is_no_time_is_refused(tmp_path, capsys, scenario, comma
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("command", ["run", "simulate", "controller", "check"])
+@pytest.mark.parametrize("command", ["run", "simulate", "controller", "check", "faults"])
 def test_a_duration_longer_than_the_scenario_is_one_line(tmp_path, capsys, scenario, command):
-    out = [] if command == "check" else ["--out", str(tmp_path / "o")]
+    out = [] if command in ("check", "faults") else ["--out", str(tmp_path / "o")]
     assert main([command, str(scenario), *out, "--duration", "4.5"]) == 2
     assert error_line(capsys) == (
         "mecanum-hil: error: --duration 4.5: 4.5 s is longer than the scenario (4 s)"
@@ -166,6 +168,15 @@ def test_a_run_shortened_by_duration_is_the_file_shortened_by_hand(tmp_path, sce
         outputs.append([(out / name).read_bytes() for name in ("trace.csv", "can.log")])
         assert json.loads((out / "summary.json").read_text())["duration"] == pytest.approx(1.5)
     assert outputs[0] == outputs[1]
+
+
+def test_the_fault_table_runs_the_shortened_scenario(monkeypatch, capsys, scenario):
+    from deploy.tools import fault_table
+
+    given = []
+    monkeypatch.setattr(fault_table, "fault_table", lambda s, seed: given.append(s) or [])
+    assert main(["faults", str(scenario), "--duration", "0.8", "--seed", "4"]) == 0
+    assert [(s.duration, s.settle_time, s.sigma.switches) for s in given] == [(0.8, 0.4, [])]
 
 
 def test_simulate_runs_for_the_duration(tmp_path, scenario):
@@ -195,3 +206,86 @@ def test_the_bench_shortens_its_runs_with_shortened():
     assert (at.duration, at.settle_time, at.sigma.switches) == (2.0, 1.0, [(1.0, 1)])
     assert at.controller.rate_hz == 200.0
     assert _at_rate(scenario, 100.0, 10.0).duration == 10.0  # the bench's runs may be longer
+
+
+def _missing(tmp_path: Path) -> tuple[str, str]:
+    path = tmp_path / "absent.yaml"
+    return str(path), f"{path}: cannot read: No such file or directory"
+
+
+def _not_yaml(tmp_path: Path) -> tuple[str, str]:
+    path = tmp_path / "broken.yaml"
+    path.write_text("duration: [1, 2\n")
+    return str(path), "broken.yaml: not valid YAML at line 2"
+
+
+def _unknown_key(tmp_path: Path) -> tuple[str, str]:
+    path = tmp_path / "typo.yaml"
+    path.write_text(yaml.safe_dump({**scenario_data(**SHORT), "colour": "red"}))
+    return str(path), "typo.yaml: colour: unknown key"
+
+
+def _no_builtin(tmp_path: Path) -> tuple[str, str]:
+    from mecanum import catalog
+
+    names = ", ".join(b.name for b in catalog.builtins("scenario"))
+    return "circel", (
+        f"circel: no such file, and no built-in scenario of that name (built-in: {names}; "
+        "mecanum-hil list)"
+    )
+
+
+SCENARIO_COMMANDS = {
+    "simulate": ["simulate", "CONFIG", "--out", "OUT"],
+    "run": ["run", "CONFIG", "--out", "OUT"],
+    "controller": ["controller", "CONFIG", "--out", "OUT"],
+    "firmware-sim": ["firmware-sim", "CONFIG", "--out", "OUT"],
+    "identify": ["identify", "CONFIG", "--out", "OUT"],
+    "faults": ["faults", "CONFIG", "--json", "OUT/rows.json"],
+    "energy": ["energy", "CONFIG", "--json", "OUT/rows.json"],
+    "bench": ["bench", "--config", "CONFIG", "--json", "OUT/figures.json"],
+    "check": ["check", "CONFIG"],
+}
+"""Every command that reads a scenario, CONFIG and OUT to be filled in."""
+
+TESTED_ELSEWHERE = {("simulate", "_unknown_key"), ("check", "_no_builtin")}
+"""test_config's bad scenarios (simulate) and test_catalog's bad names (check)."""
+
+
+@pytest.mark.parametrize(
+    ("command", "bad"),
+    [
+        pytest.param(command, bad, id=f"{command}-{bad.__name__.strip('_')}")
+        for command in SCENARIO_COMMANDS
+        for bad in (_missing, _not_yaml, _unknown_key, _no_builtin)
+        if (command, bad.__name__) not in TESTED_ELSEWHERE
+    ],
+)
+def test_every_command_refuses_a_bad_scenario_in_one_line(tmp_path, capsys, command, bad):
+    config_argument, expected = bad(tmp_path)
+    before = sorted(tmp_path.iterdir())
+    out = str(tmp_path / "out")
+    argv = [config_argument if a == "CONFIG" else a.replace("OUT", out)
+            for a in SCENARIO_COMMANDS[command]]  # fmt: skip
+    assert main(argv) == 2
+    assert error_line(capsys) == f"mecanum-hil: error: {expected}"
+    assert sorted(tmp_path.iterdir()) == before  # refused before anything was made
+
+
+@pytest.mark.parametrize(
+    ("contents", "expected"),
+    [
+        (None, "SWEEP: cannot read: No such file or directory"),
+        ("vary: [1, 2\n", "sweep.yaml: not valid YAML at line 2"),
+    ],
+    ids=["missing", "not-yaml"],
+)
+def test_sweep_refuses_a_sweep_file_it_cannot_read_in_one_line(
+    tmp_path, capsys, contents, expected
+):
+    path = tmp_path / "sweep.yaml"
+    if contents is not None:
+        path.write_text(contents)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert error_line(capsys) == f"mecanum-hil: error: {expected.replace('SWEEP', str(path))}"
+    assert not (tmp_path / "out").exists()

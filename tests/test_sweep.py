@@ -353,3 +353,29 @@ def group_ends(group: int, within: float) -> bool:
             return True
         time.sleep(0.1)
     return False
+
+
+def test_a_shortened_sweep_shortens_every_combination_as_run_duration_does(tmp_path):
+    from mecanum import config
+
+    plan = sweep.load(write_sweep(tmp_path, {"noise.seed": [1, 2]}))
+    short = sweep.shortened(plan, 2.0)
+    assert [c.values for c in short.combinations] == [c.values for c in plan.combinations]
+    for before, after in zip(plan.combinations, short.combinations, strict=True):
+        expected = config.shortened(config.validate(before.scenario), 2.0).model_dump(mode="json")
+        assert after.scenario == expected
+        assert (after.scenario["duration"], after.scenario["sigma"]["switches"]) == (
+            2.0,
+            [[1.0, 1]],
+        )
+
+
+def test_a_sweep_duration_longer_than_its_scenario_is_one_line(tmp_path, capsys):
+    path = write_sweep(tmp_path, {"noise.seed": [1, 2]})
+    argv = ["sweep", str(path), "--out", str(tmp_path / "out"), "--duration", "7"]
+    assert main(argv) == 2
+    assert capsys.readouterr().err == (
+        "mecanum-hil: error: --duration 7: sweep.yaml: combination 0 (noise.seed=1): "
+        "7 s is longer than the scenario (6 s)\n"
+    )
+    assert not (tmp_path / "out").exists()
