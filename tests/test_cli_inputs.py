@@ -289,3 +289,34 @@ def test_sweep_refuses_a_sweep_file_it_cannot_read_in_one_line(
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     assert error_line(capsys) == f"mecanum-hil: error: {expected.replace('SWEEP', str(path))}"
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["run", "circle", "--out", "OUT", "--realtime", "--viewer", "web"],
+         "--viewer web: live viewing is for lockstep runs; a real-time run writes run.rrd when it "
+         "ends (open it with rerun)"),
+        (["firmware-sim", "circle", "--out", "OUT", "--serve", "--serve-datagram"],
+         "--serve and --serve-datagram: one bus at a time"),
+        (["firmware-sim", "circle", "--out", "OUT", "--slcan-server", "0", "--channel", "vcan0"],
+         "--slcan-server serves its own bus: no --interface/--channel"),
+        (["check", "circle", "--get", "gains.nothing"], "--get gains.nothing: no such key"),
+        (["plot", "OUT"], "OUT: no trace.csv to plot"),
+        (["compare", "OUT", "OUT"], "OUT: no summary.json (not a finished run)"),
+        (["operator", "--connect", "bogus://x", "status"],
+         "cannot open the operator link bogus://x: invalid URL, protocol 'bogus' not known"),
+    ],
+    ids=["run-viewer", "firmware-two-buses", "firmware-slcan-channel", "check-get", "plot",
+         "compare", "operator-url"],
+)  # fmt: skip
+def test_a_bad_option_of_a_command_is_one_line_before_anything_is_made(
+    tmp_path, capsys, argv, expected
+):
+    out = tmp_path / "out"
+    if "plot" in argv or "compare" in argv:
+        out.mkdir()  # a directory that holds no run
+    before = sorted(tmp_path.rglob("*"))
+    assert main([a.replace("OUT", str(out)) for a in argv]) == 2
+    assert error_line(capsys) == f"mecanum-hil: error: {expected.replace('OUT', str(out))}"
+    assert sorted(tmp_path.rglob("*")) == before

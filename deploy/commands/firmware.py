@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from deploy.runs.nodes import run_firmware
 
     scenario = config.load(args.config)
+    address = _bus_options(args)  # refused before the output directory is made
     if args.ros:  # a part of a --ros run: the drives report what the bridge publishes
         from deploy.ros import with_drive_reports
 
@@ -54,10 +55,8 @@ def run(args: argparse.Namespace) -> int:
     out = None
     if args.out:
         out = RunDirectory(make_directory(Path(args.out)))
-    if args.slcan_server:
-        return _serve_slcan(args, scenario, out)
-    if args.serve and args.serve_datagram:
-        raise config.ConfigError("--serve and --serve-datagram: one bus at a time")
+    if address is not None:
+        return _serve_slcan(args, scenario, out, *address)
     serve = None
     if args.serve or args.serve_datagram:
 
@@ -78,14 +77,25 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _serve_slcan(args: argparse.Namespace, scenario: config.Scenario, out: Any) -> int:
+def _bus_options(args: argparse.Namespace) -> tuple[str, int] | None:
+    """The bus options' conflicts refused (ConfigError); --slcan-server's host and port."""
+    if args.slcan_server:
+        from deploy.slcan.server import parse_address
+
+        if args.interface or args.channel:
+            raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
+        return parse_address(args.slcan_server)
+    if args.serve and args.serve_datagram:
+        raise config.ConfigError("--serve and --serve-datagram: one bus at a time")
+    return None
+
+
+def _serve_slcan(
+    args: argparse.Namespace, scenario: config.Scenario, out: Any, host: str, port: int
+) -> int:
     """--slcan-server: the drives behind a simulated SLCAN adapter on TCP, until the run ends."""
     from deploy.slcan.bridge import serve_firmware
-    from deploy.slcan.server import parse_address
 
-    if args.interface or args.channel:
-        raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
-    host, port = parse_address(args.slcan_server)
     serve_firmware(
         scenario,
         host,
