@@ -22,8 +22,8 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from deploy.record.columns import TRACE_COLUMNS
-    from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-    from deploy.record.outputs import FIGURE, OutputError, RunDirectory
+    from deploy.record.figures import NOISE_FIGURE, save_noise_figure
+    from deploy.record.outputs import RunDirectory
     from deploy.record.telemetry import RECORDING, record_trace
     from deploy.tools.progress import progress_bar
     from deploy.tools.simulate import simulate
@@ -33,15 +33,8 @@ def run(args: argparse.Namespace) -> int:
     out.begin()
     with progress_bar(scenario.duration, f"simulate {Path(args.config).name}") as update:
         result = simulate(scenario, args.controller, noise=not args.no_noise, progress=update)
-    writer = out.trace_writer(TRACE_COLUMNS)
-    try:
-        writer.write_all(result.trace)
-    finally:
-        writer.close()
-    if writer.error is not None:
-        raise OutputError(f"cannot write {writer.error}")
     title = f"{Path(args.config).stem}: {args.controller} law"
-    save_paper_figure(TRACE_COLUMNS, result.trace, out.file(FIGURE), title)
+    result.write_trace_and_figure(out, title)
     save_noise_figure(TRACE_COLUMNS, result.trace, out.file(NOISE_FIGURE), title)
     telemetry = record_trace(
         out.file(RECORDING),

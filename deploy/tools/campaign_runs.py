@@ -40,22 +40,11 @@ def _simulate(
 
     result = simulate(scenario, controller, noise=noise)
     if out is not None:
-        from deploy.record.columns import TRACE_COLUMNS
-        from deploy.record.figures import save_paper_figure
-        from deploy.record.outputs import FIGURE, OutputError, RunDirectory
+        from deploy.record.outputs import RunDirectory
 
         directory = RunDirectory(out)
         directory.begin()
-        writer = directory.trace_writer(TRACE_COLUMNS)
-        try:
-            writer.write_all(result.trace)
-        finally:
-            writer.close()
-        if writer.error is not None:
-            raise OutputError(f"cannot write {writer.error}")
-        save_paper_figure(
-            TRACE_COLUMNS, result.trace, directory.file(FIGURE), f"{out.name}: {controller} law"
-        )
+        result.write_trace_and_figure(directory, f"{out.name}: {controller} law")
         directory.write_summary(result.summary)
     return result.summary
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -27,6 +27,9 @@ from mecanum import config
 from mecanum.errors import SingularityError
 from mecanum.kinematics import inverse
 from mecanum.noise import noise_process
+
+if TYPE_CHECKING:
+    from deploy.record.outputs import RunDirectory
 
 RTOL = 1e-10
 ATOL = 1e-10
@@ -163,6 +166,21 @@ class SimulationResult:
 
     def column(self, name: str) -> np.ndarray:
         return self.trace[:, TRACE_COLUMNS.index(name)]
+
+    def write_trace_and_figure(self, directory: RunDirectory, title: str) -> None:
+        """trace.csv and figure.png into the run's directory, as every offline run writes them
+        (the ``simulate`` command and a campaign's runs); a trace not written is an OutputError."""
+        from deploy.record.figures import save_paper_figure
+        from deploy.record.outputs import FIGURE, OutputError
+
+        writer = directory.trace_writer(TRACE_COLUMNS)
+        try:
+            writer.write_all(self.trace)
+        finally:
+            writer.close()
+        if writer.error is not None:
+            raise OutputError(f"cannot write {writer.error}")
+        save_paper_figure(TRACE_COLUMNS, self.trace, directory.file(FIGURE), title)
 
 
 class Integration(NamedTuple):
