@@ -31,9 +31,6 @@ PARENT = "MECANUM_HIL_PARENT"
 """Environment variable naming the run's process id in a child it started."""
 PR_SET_PDEATHSIG = 1
 GROUP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-EXIT_SIGINT = 130
-EXIT_SIGTERM = 143
-"""A process ended by a signal exits 128 + the signal's number (the shell's convention)."""
 
 
 def parent_death_signal(signum: int) -> bool:
@@ -105,11 +102,6 @@ def ignore_group_signals() -> None:
     for signum in GROUP_SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, GROUP_SIGNALS)
-
-
-def exit_status(signum: int) -> int:
-    """The exit status of a run ended by ``signum``: 130 for SIGINT, 143 for SIGTERM."""
-    return 128 + signum
 
 
 _pending: list[int] = []

@@ -320,3 +320,20 @@ def test_a_bad_option_of_a_command_is_one_line_before_anything_is_made(
     assert main([a.replace("OUT", str(out)) for a in argv]) == 2
     assert error_line(capsys) == f"mecanum-hil: error: {expected.replace('OUT', str(out))}"
     assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_the_command_lists_each_subcommand_module_once_in_its_order():
+    import argparse
+
+    from deploy import commands
+    from deploy.cli import build_parser
+
+    parser = build_parser()
+    choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(choices.choices) == [
+        "simulate", "run", "controller", "firmware-sim", "operator", "compare", "faults",
+        "energy", "identify", "bench", "sweep", "check", "schema", "list", "copy", "plot",
+    ]  # fmt: skip
+    handlers = [choices.choices[name].get_default("handler") for name in choices.choices]
+    assert handlers == [module.run for module in commands.COMMANDS]
+    assert set(commands.DRIVING) <= set(choices.choices)
