@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from deploy.lifetime import adopt_child_role
-    from deploy.pacing import Terminated, terminate_as_interrupt
+    from deploy.pacing import Terminated, signal_name, terminate_as_interrupt
 
     child = adopt_child_role()  # in a process a run started: it dies with the run
     if child:
@@ -65,10 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if child:  # a part of a run, ended by the run: the run reports, in one line
             return 0 if terminated else EXIT_INTERRUPTED
         where = f": outputs in {args.out}/" if getattr(args, "out", None) else ""
-        print(
-            f"mecanum-hil: interrupted by {'SIGTERM' if terminated else 'SIGINT'}{where}",
-            file=sys.stderr,
-        )
+        print(f"mecanum-hil: interrupted by {signal_name(exc)}{where}", file=sys.stderr)
         return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 

@@ -150,6 +150,11 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, delivered like Ctrl-C so that the same clean-up runs."""
 
 
+def signal_name(interrupt: KeyboardInterrupt) -> str:
+    """The signal that ended a run, by its name: SIGTERM for :class:`Terminated`, else SIGINT."""
+    return "SIGTERM" if isinstance(interrupt, Terminated) else "SIGINT"
+
+
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated("SIGTERM")
 
