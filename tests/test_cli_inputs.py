@@ -337,3 +337,25 @@ def test_the_command_lists_each_subcommand_module_once_in_its_order():
     handlers = [choices.choices[name].get_default("handler") for name in choices.choices]
     assert handlers == [module.run for module in commands.COMMANDS]
     assert set(commands.DRIVING) <= set(choices.choices)
+
+
+@pytest.mark.parametrize(
+    ("argv", "value", "expected"),
+    [
+        (["faults", "circle", "--seed"], "-1", "at least 0"),
+        (["bench", "--kill-matrix", "--seed"], "-1", "at least 0"),
+        (["bench", "--kill-matrix", "--moments"], "-1", "at least 0"),
+        (["bench", "--realtime-priority"], "100", "1 to 99"),
+        (["bench", "--realtime-priority"], "0", "1 to 99"),
+        (["sweep", "circle-seeds", "--out", "OUT", "--workers"], "0", "at least 1"),
+        (["sweep", "circle-seeds", "--out", "OUT", "--workers"], "two", "a whole number"),
+    ],
+)
+def test_a_count_or_seed_out_of_its_range_is_refused_before_anything_runs(
+    tmp_path, capsys, argv, value, expected
+):
+    out = str(tmp_path / "out")
+    line = usage_error(capsys, [*(a.replace("OUT", out) for a in argv), value])
+    option = argv[-1]
+    assert line == f"mecanum-hil {argv[0]}: error: argument {option}: '{value}': {expected}"
+    assert not (tmp_path / "out").exists()

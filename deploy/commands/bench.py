@@ -25,7 +25,7 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--realtime-priority",
-        type=int,
+        type=common.whole(1, 99),
         metavar="N",
         help="SCHED_FIFO priority of the real-time runs",
     )
@@ -40,10 +40,12 @@ def add_parser(subparsers: Any) -> None:
         help="kill each process of each real-time runner (SIGKILL) at seeded random instants "
         "and tabulate what each run left (instead)",
     )
-    parser.add_argument("--seed", type=int, default=1, help="--kill-matrix: seed of the instants")
+    parser.add_argument(
+        "--seed", type=common.whole(0), default=1, help="--kill-matrix: seed of the instants"
+    )
     parser.add_argument(
         "--moments",
-        type=int,
+        type=common.whole(0),
         default=1,
         help="--kill-matrix: instants per process while it runs, after one in its start-up",
     )

@@ -8,6 +8,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,23 @@ def port(text: str) -> int:
     if not 0 <= number <= 65535:
         raise argparse.ArgumentTypeError(f"{text!r}: a port is 0 to 65535 (0: a free one)")
     return number
+
+
+def whole(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An option's whole number from ``minimum`` to ``maximum`` (if any), refused by the parser
+    otherwise (a seed, a count, a priority): before the command reads or makes anything."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: a whole number") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"{minimum} to {maximum}" if maximum is not None else f"at least {minimum}"
+            raise argparse.ArgumentTypeError(f"{text!r}: {bound}")
+        return value
+
+    return parse
 
 
 DURATION_OPTION: dict[str, Any] = {

@@ -13,7 +13,7 @@ def add_parser(subparsers: Any) -> None:
         "faults", help="the standard fault table of a scenario (lockstep)"
     )
     parser.add_argument("config", help=common.CONFIG_HELP)
-    parser.add_argument("--seed", type=int, default=3, help="seed of the random faults")
+    parser.add_argument("--seed", type=common.whole(0), default=3, help="seed of the random faults")
     parser.add_argument("--json", help="also write the rows to this file")
     common.add_duration(parser)
     parser.set_defaults(handler=run)

@@ -24,7 +24,9 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument(
-        "--workers", type=int, help="worker processes of the local cluster (default: cores)"
+        "--workers",
+        type=common.whole(1),
+        help="worker processes of the local cluster (default: cores)",
     )
     parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
     parser.add_argument("--keep-runs", action="store_true", help="keep each run's directory")
