@@ -9,7 +9,7 @@ from __future__ import annotations
 import difflib
 import math
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -1158,6 +1158,25 @@ def load(path: str | Path) -> Scenario:
     return validate(read_yaml(path), path.name)
 
 
+def override(scenario: Scenario, changes: Mapping[str, Any], source: str = "override") -> Scenario:
+    """``scenario`` with ``changes``, validated as a scenario file is (a ConfigError named
+    ``source`` otherwise). Every edit of a scenario the stack makes is made here.
+
+    ``changes``: values by dotted key (``"controller.rate_hz"``, ``"operator.enabled"``); a
+    key's value replaces the whole of it (a section given as a mapping replaces that section),
+    and a section that is null is made from its given keys."""
+    data = scenario.model_dump(mode="python")
+    for dotted, value in changes.items():
+        *path, key = dotted.split(".")
+        section = data
+        for name in path:
+            if section.get(name) is None:
+                section[name] = {}
+            section = section[name]
+        section[key] = value
+    return validate(data, source)
+
+
 def shortened(scenario: Scenario, seconds: float, *, longer: bool = False) -> Scenario:
     """``scenario`` ending after ``seconds`` [s]: its settle_time at most half of them, the
     sigma switches after them dropped. Every run of the stack cut to a length is made here
@@ -1170,11 +1189,12 @@ def shortened(scenario: Scenario, seconds: float, *, longer: bool = False) -> Sc
         raise ConfigError(f"{seconds:g} s: a run lasts more than 0 s")
     if seconds > scenario.duration and not longer:
         raise ConfigError(f"{seconds:g} s is longer than the scenario ({scenario.duration:g} s)")
-    data = scenario.model_dump(mode="python")
-    data["duration"] = seconds
-    data["settle_time"] = min(scenario.settle_time, seconds / 2)
-    data["sigma"]["switches"] = [s for s in data["sigma"]["switches"] if s[0] <= seconds]
-    return validate(data, f"shortened to {seconds:g} s")
+    changes = {
+        "duration": seconds,
+        "settle_time": min(scenario.settle_time, seconds / 2),
+        "sigma.switches": [s for s in scenario.sigma.model_dump()["switches"] if s[0] <= seconds],
+    }
+    return override(scenario, changes, f"shortened to {seconds:g} s")
 
 
 def read_yaml(path: Path) -> Any:

@@ -54,7 +54,8 @@ def with_drive_reports(scenario: config.Scenario) -> config.Scenario:
     a slow one would take the place of Get_Powers."""
     drive = scenario.drive
     periods = {
-        "iq_period": drive.iq_period or drive.encoder_period or scenario.period,
-        "temperature_period": drive.temperature_period or 1.0 / scenario.ros.diagnostics_rate_hz,
+        "drive.iq_period": drive.iq_period or drive.encoder_period or scenario.period,
+        "drive.temperature_period": drive.temperature_period
+        or 1.0 / scenario.ros.diagnostics_rate_hz,
     }
-    return scenario.model_copy(update={"drive": drive.model_copy(update=periods)})
+    return config.override(scenario, periods, "--ros")

@@ -61,7 +61,6 @@ def steady_scenario(base: config.Scenario, heading: float | None, speed: float) 
     """``base``'s robot, drives and plant, in steady motion: a line at ``speed`` [m/s] toward
     ``heading`` [deg, body frame = world at theta 0], or a spin at the yaw rate whose wheel
     speeds are forward motion's at ``speed``."""
-    data = base.model_dump(mode="json")
     if heading is None:
         position = {"type": "line", "start": [0.0, 0.0], "velocity": [0.0, 0.0]}
         rate = speed / base.robot.geometry.k
@@ -71,21 +70,20 @@ def steady_scenario(base: config.Scenario, heading: float | None, speed: float) 
         velocity = [speed * math.cos(angle), speed * math.sin(angle)]
         position = {"type": "line", "start": [0.0, 0.0], "velocity": velocity}
         orientation = {"type": "constant", "value": 0.0}
-    powers = data["drive"]["powers_period"] or 0.05
-    data.update(
-        duration=SETTLE + WINDOW + 0.5,
-        settle_time=SETTLE,
-        initial_state={"x": 0.0, "y": 0.0, "theta": 0.0, "v1": 0.0, "v2": 0.0},
-        trajectory={"position": position, "orientation": orientation},
-        gains={**data["gains"], **GAINS},
-        sigma={"initial": 1, "switches": []},
-        noise=None,
-        faults=None,
-        bus={**data["bus"], "interface": "virtual"},
-        operator={**data["operator"], "enabled": False},
-        drive={**data["drive"], "powers_period": powers},
-    )
-    return config.validate(data, "energy")
+    changes = {
+        "duration": SETTLE + WINDOW + 0.5,
+        "settle_time": SETTLE,
+        "initial_state": {"x": 0.0, "y": 0.0, "theta": 0.0, "v1": 0.0, "v2": 0.0},
+        "trajectory": {"position": position, "orientation": orientation},
+        **{f"gains.{key}": value for key, value in GAINS.items()},
+        "sigma": {"initial": 1, "switches": []},
+        "noise": None,
+        "faults": None,
+        "bus.interface": "virtual",
+        "operator.enabled": False,
+        "drive.powers_period": base.drive.powers_period or 0.05,
+    }
+    return config.override(base, changes, "energy")
 
 
 def run_case(

@@ -3,6 +3,8 @@ the bus's and the nodes' faults, then those of the simulated drives and robot.""
 
 from __future__ import annotations
 
+from typing import Any
+
 from mecanum import config
 
 FAULT_CASES: dict[str, dict[str, object]] = {
@@ -78,15 +80,14 @@ def fault_table(
     if cases is None:
         cases = {**FAULT_CASES, **simulated_cases(scenario)}
     for name, faults in cases.items():
-        data = scenario.model_dump(mode="python")
-        data["faults"] = {"seed": seed, **faults}
-        reboot = data["faults"].get("reboot")
+        injected: dict[str, Any] = {"seed": seed, **faults}
+        reboot: Any = injected.get("reboot")
         if reboot is not None:
-            data["faults"]["reboot"] = {**reboot, "node": scenario.robot.node_ids[reboot["node"]]}
-        data["operator"]["enabled"] = False
-        summary = InProcessRun(
-            config.Scenario.model_validate(data), None, noise=False, operator=False
-        ).run()
+            injected["reboot"] = {**reboot, "node": scenario.robot.node_ids[reboot["node"]]}
+        case = config.override(
+            scenario, {"faults": injected, "operator.enabled": False}, f"fault case {name}"
+        )
+        summary = InProcessRun(case, None, noise=False, operator=False).run()
         figures = summary.get("faults", {})
         rows.append(
             {

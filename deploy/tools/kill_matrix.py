@@ -220,8 +220,8 @@ def kill_matrix(
     """Every process of every runner killed at one instant of its start-up (STARTUP) and
     ``moments`` while it runs (RUNNING)."""
     rng = np.random.default_rng(seed)
-    data = config.shortened(scenario, DURATION, longer=True).model_dump(mode="json")
-    data["operator"]["port"] = 0
+    short = config.shortened(scenario, DURATION, longer=True)
+    data = config.override(short, {"operator.port": 0}, "kill matrix").model_dump(mode="json")
     outcomes = []
     with tempfile.TemporaryDirectory(prefix="kill-matrix-") as temporary:
         path = Path(temporary) / "scenario.yaml"

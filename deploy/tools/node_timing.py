@@ -31,12 +31,13 @@ def time_node_periods(
     codec = Codec()
     # Every timed period is one of control: a scenario that ended would time the stopped node.
     # The drives are played, not simulated (their speed is not their command's): no wheel watch.
-    settings = scenario.controller.model_copy(update={"watch_speed_error": None})
-    longer = scenario.model_copy(
-        update={
+    longer = config.override(
+        scenario,
+        {
             "duration": max(scenario.duration, periods * scenario.period + 1.0),
-            "controller": settings,
-        }
+            "controller.watch_speed_error": None,
+        },
+        "node timing",
     )
     node = ControllerNode(longer, node_bus, codec)
     for view in node.drives.values():
