@@ -188,33 +188,29 @@ def _run(args: argparse.Namespace) -> int:
     out.begin()
     telemetry = None
     if args.processes:
-        from deploy.runs.separate import run_processes
+        from deploy.runs.separate import ProcessesOptions, run_processes
 
-        summary = run_processes(
-            scenario,
-            Path(args.config),
-            out,
-            noise=not args.no_noise,
-            duration=args.duration,
-            ros=args.ros,
-        )
+        options = ProcessesOptions(noise=not args.no_noise, ros=args.ros)
+        summary = run_processes(scenario, out, options)
     elif args.realtime:
-        from deploy.runs.separate import run_realtime
+        from deploy.runs.separate import RealtimeOptions, run_realtime
 
         summary = run_realtime(
             scenario,
-            Path(args.config),
             out,
-            noise=not args.no_noise,
-            operator_port=args.operator_port,
-            announce=lambda text: print(text, file=sys.stderr, flush=True),
-            ros=args.ros,
+            RealtimeOptions(
+                noise=not args.no_noise,
+                operator_port=args.operator_port,
+                announce=lambda text: print(text, file=sys.stderr, flush=True),
+                ros=args.ros,
+            ),
         )
     elif args.slcan:
+        from deploy.runs.separate import RealtimeOptions
         from deploy.runs.slcan import run_slcan
 
         port = 0 if args.operator_port is None else args.operator_port
-        summary = run_slcan(scenario, Path(args.config), out, not args.no_noise, port, ros=args.ros)
+        summary = run_slcan(scenario, out, RealtimeOptions(not args.no_noise, port, ros=args.ros))
     else:
         run = InProcessRun(
             scenario,
@@ -259,7 +255,7 @@ def _print_run(summary: dict[str, object], path: Path) -> None:
 
 def _controller(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
-    from deploy.runs.nodes import run_controller
+    from deploy.runs.nodes import ControllerOptions, RealtimeController
 
     scenario = _ros_scenario(args, _scenario(args))
     _check_operator_port(scenario, args.operator_port)
@@ -267,11 +263,9 @@ def _controller(args: argparse.Namespace) -> int:
     out.begin()
     interface = args.interface or scenario.bus.interface
     channel = args.channel or scenario.bus.channel
-    summary = run_controller(
-        scenario,
+    options = ControllerOptions(
         interface,
         channel,
-        out,
         args.start_at,
         args.operator_port,
         announce=lambda text: print(text, file=sys.stderr, flush=True),
@@ -282,6 +276,7 @@ def _controller(args: argparse.Namespace) -> int:
         figures=not args.lean,
         ros=args.ros,
     )
+    summary = RealtimeController(scenario, out, options).run().as_dict()
     idle = summary["idle_confirmed"]
     confirmed = sum(1 for at in idle.values() if at is not None)
     rolling = summary.get("rolling_reason")
@@ -308,7 +303,7 @@ def _controller(args: argparse.Namespace) -> int:
 
 def _firmware(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory, make_directory
-    from deploy.runs.nodes import run_firmware
+    from deploy.runs.nodes import DrivesOptions, RealtimeDrives
 
     scenario = config.load(args.config)
     if args.ros:  # a part of a --ros run: the drives report what the bridge publishes
@@ -346,17 +341,16 @@ def _firmware(args: argparse.Namespace) -> int:
         def serve(url: str) -> None:
             print(f"{'datagram bus' if args.serve_datagram else 'bus server'} on {url}", flush=True)
 
-    run_firmware(
-        scenario,
+    options = DrivesOptions(
         interface,
         channel,
-        out,
         args.start_at,
         not args.no_noise,
         args.duration,
         serve=serve,
         datagram=args.serve_datagram,
     )
+    RealtimeDrives(scenario, out, options).run()
     return 0
 
 

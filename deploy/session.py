@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from contextlib import ExitStack
 from typing import Any, NamedTuple, TypeVar
 
@@ -32,8 +32,9 @@ from deploy.bus.buses import Tap, TappedBus, open_bus
 from deploy.bus.faults import wrap as wrap_faults
 from deploy.lifetime import signals_after
 from deploy.record.columns import HIL_COLUMNS
-from deploy.record.metrics import complete_run_summary, realtime_factor, summarize
+from deploy.record.metrics import realtime_factor, summarize
 from deploy.record.outputs import FIGURE, RunDirectory, output_failed
+from deploy.reports import DriveReport, RunSummary
 from firmware_sim.node import FirmwareNode
 from mecanum import config
 
@@ -119,8 +120,8 @@ class RunSession:
         self,
         trace: np.ndarray,
         events: Iterable[SwitchEvent],
-        controller: dict[str, Any],
-        firmware: dict[str, Any],
+        controller: Mapping[str, Any],
+        firmware: DriveReport | None,
         *,
         wall: float,
         pids: dict[str, int],
@@ -128,8 +129,12 @@ class RunSession:
         node_faults: dict[str, Any] | None = None,
         elapsed: float | None = None,
         columns: Sequence[str] = HIL_COLUMNS,
-    ) -> dict[str, Any]:
+    ) -> RunSummary:
         """The run's summary.json from both sides' figures; ``trace``: rows of ``columns``.
+
+        ``controller``: what the controller's side counted (:func:`controller_figures` and
+        the runner's own, a :class:`ControllerReport`'s JSON); ``firmware``: the drives' side
+        (None: a controller alone, or drives that wrote none).
 
         The position error is the true pose's where the trace has it (a HIL run), else the
         odometry's (a controller alone on a robot: the error it knows).
@@ -140,52 +145,64 @@ class RunSession:
         """
         scenario = self.scenario
         events = list(events)
-        summary: dict[str, Any] = {"controller": "unified", "mode": self.mode}
-        if trace.size:
-            suffix = "_true" if "x_true" in columns else ""
-            summary.update(summarize(scenario, trace, events, None, columns, suffix))
-        else:
-            summary.update({"duration": 0.0, "switches": []})
         if elapsed is None:
             elapsed = float(trace[-1, list(columns).index("t_node")]) if trace.size else 0.0
-        summary["switches"] = [event.as_dict() for event in events]
-        if scenario.faults is not None:
-            # Each side wrapped its own bus: the controller's frames go to the drives, and back.
-            figures = node_faults or {
-                "controller_stopped_at": controller.get("controller_stopped_at"),
-                "last_command_at": controller.get("last_command_at"),
-                "firmware_stopped_at": firmware.get("firmware_stopped_at"),
-            }
-            summary["faults"] = {
-                "bus": {
-                    "to_drives": controller.get("fault_counts", {}),
-                    "to_host": firmware.get("fault_counts", {}),
-                },
-                **figures,
-            }
-        bad_frames = Counter(controller.get("bad_frames", {})) + Counter(
-            firmware.get("bad_frames", {})
-        )
-        summary.update(
-            {
-                "frames_tx": controller["frames_tx"] + firmware.get("frames_tx", 0),
-                "frames_rx": controller["frames_rx"] + firmware.get("frames_rx", 0),
-                "bus_load": bus_bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
-                "bad_frames": dict(bad_frames),
-                "drive_refusals": firmware.get("drive_refusals"),
-                "energy_account": firmware.get("energy_account"),
-                "wall_time": wall,
-                "realtime_factor": realtime_factor(controller["simulated"], wall),
-                "pids": pids,
-                **{key: controller.get(key) for key in CONTROLLER_SUMMARY_KEYS},
-            }
-        )
-        return complete_run_summary(summary)
+        drives = firmware or NO_DRIVES
+        bad_frames = Counter(controller.get("bad_frames", {})) + Counter(drives.bad_frames)
+        figures = {
+            "controller": "unified",
+            "mode": self.mode,
+            **self._trace_figures(trace, events, columns),
+            "switches": [event.as_dict() for event in events],
+            "faults": self._fault_figures(controller, firmware, node_faults),
+            "frames_tx": controller["frames_tx"] + drives.frames_tx,
+            "frames_rx": controller["frames_rx"] + drives.frames_rx,
+            "bus_load": bus_bits / (elapsed * scenario.bus.bitrate) if elapsed > 0 else 0.0,
+            "bad_frames": dict(bad_frames),
+            "drive_refusals": None if firmware is None else firmware.drive_refusals,
+            "energy_account": None if firmware is None else firmware.energy_account,
+            "wall_time": wall,
+            "realtime_factor": realtime_factor(controller["simulated"], wall),
+            "pids": pids,
+            **{key: controller.get(key) for key in CONTROLLER_SUMMARY_KEYS},
+        }
+        return RunSummary(figures)
+
+    def _trace_figures(
+        self, trace: np.ndarray, events: list[SwitchEvent], columns: Sequence[str]
+    ) -> dict[str, Any]:
+        """The trace's figures (:func:`metrics.summarize`); a run without rows has none."""
+        if not trace.size:
+            return {"duration": 0.0}
+        suffix = "_true" if "x_true" in columns else ""
+        return summarize(self.scenario, trace, events, None, columns, suffix)
+
+    def _fault_figures(
+        self,
+        controller: Mapping[str, Any],
+        firmware: DriveReport | None,
+        node_faults: dict[str, Any] | None,
+    ) -> dict[str, Any] | None:
+        """summary.json's ``faults``: what the scenario's faults did on each side's bus, and
+        the injected node deaths (None without a faults section)."""
+        if self.scenario.faults is None:
+            return None
+        # Each side wrapped its own bus: the controller's frames go to the drives, and back.
+        figures = node_faults or {
+            "controller_stopped_at": controller.get("controller_stopped_at"),
+            "last_command_at": controller.get("last_command_at"),
+            "firmware_stopped_at": None if firmware is None else firmware.firmware_stopped_at,
+        }
+        to_host = {} if firmware is None else firmware.fault_counts
+        return {
+            "bus": {"to_drives": controller.get("fault_counts", {}), "to_host": to_host},
+            **figures,
+        }
 
     def finish(
         self,
         trace: np.ndarray,
-        summary: dict[str, Any],
+        summary: RunSummary,
         title: str,
         columns: Sequence[str] = HIL_COLUMNS,
         figures: bool = True,
@@ -207,7 +224,7 @@ class RunSession:
                 output_failed(f"figures not written: {exc}")
                 for name in (FIGURE, NOISE_FIGURE):
                     out.file(name).unlink(missing_ok=True)  # no torn image left behind
-        out.write_summary(summary)
+        out.write_summary(summary.as_dict())
 
 
 CONTROLLER_SUMMARY_KEYS = (
@@ -262,13 +279,17 @@ def controller_figures(
     }
 
 
-def firmware_figures(node: FirmwareNode, bus: NodeBus) -> dict[str, Any]:
+def firmware_figures(node: FirmwareNode, bus: NodeBus) -> DriveReport:
     """What the simulated drives' side counted."""
-    return {
-        "frames_tx": node.frames_tx,
-        "frames_rx": node.frames_rx,
-        "bad_frames": dict(node.bad_frames),
-        "drive_refusals": dict(node.refused),
-        "fault_counts": bus.fault_counts,
-        "energy_account": node.plant.account(),
-    }
+    return DriveReport(
+        frames_tx=node.frames_tx,
+        frames_rx=node.frames_rx,
+        bad_frames=dict(node.bad_frames),
+        drive_refusals=dict(node.refused),
+        fault_counts=bus.fault_counts,
+        energy_account=node.plant.account(),
+    )
+
+
+NO_DRIVES = DriveReport(0, 0, {}, {}, {}, {})
+"""The drives' side of a run that has none (a controller alone) or whose drives wrote none."""

@@ -176,7 +176,7 @@ def test_simulate_runs_for_the_duration(tmp_path, scenario):
 
 
 def test_a_processes_run_gives_its_controller_the_duration(tmp_path):
-    # The controller's process reads the scenario's file again: --duration must reach it.
+    # The run's processes read the scenario the run wrote once, in its folder: --duration's.
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(scenario_data(**SHORT, **LOADED_MACHINE)))
     out = tmp_path / "out"
@@ -184,6 +184,7 @@ def test_a_processes_run_gives_its_controller_the_duration(tmp_path):
     assert main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["duration"] == pytest.approx(1.5) and summary["stop_reason"] is None
+    assert config.load(out / "scenario.yaml").duration == 1.5
 
 
 def test_the_bench_shortens_its_runs_with_shortened():

@@ -14,7 +14,12 @@ from deploy.bus.buses import open_bus
 from deploy.cli import main
 from deploy.pacing import paced_loop
 from deploy.record.outputs import RunDirectory, read_trace
-from deploy.runs.nodes import CONTROLLER_SUMMARY, CONTROLLER_TRACE, run_controller
+from deploy.runs.nodes import (
+    CONTROLLER_SUMMARY,
+    CONTROLLER_TRACE,
+    ControllerOptions,
+    RealtimeController,
+)
 from deploy.slcan.bridge import SlcanAdapterServer
 from firmware_sim.node import FirmwareNode
 from mecanum import config
@@ -55,7 +60,7 @@ def adapter():
 
 @contextmanager
 def drives_behind(adapter, scenario):
-    """The four simulated drives on the adapter's bus in real time, as run_firmware runs them."""
+    """The four simulated drives on the adapter's bus in real time, as RealtimeDrives runs them."""
     bus = open_bus("virtual", adapter.channel)
     node = FirmwareNode(scenario, bus, noise=False)
     stop = threading.Event()
@@ -222,7 +227,8 @@ def controller_run(adapter, tmp_path, fault, **overrides):
         injector = threading.Thread(target=inject, daemon=True)
         injector.start()
         try:
-            summary = run_controller(scenario, "slcan", adapter.url, out)
+            options = ControllerOptions("slcan", adapter.url)
+            summary = RealtimeController(scenario, out, options).run().as_dict()
         finally:
             done.set()
             injector.join()

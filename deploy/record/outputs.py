@@ -15,15 +15,20 @@ import queue
 import threading
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+import yaml
 
 from mecanum.errors import MecanumHilError
+
+if TYPE_CHECKING:
+    from mecanum import config
 
 TRACE = "trace.csv"
 SUMMARY = "summary.json"
 FIGURE = "figure.png"
+SCENARIO = "scenario.yaml"
 RESERVE = ".summary-room"
 RESERVE_BYTES = 64 * 1024
 """Room kept for summary.json (a few kilobytes) from a run's start to its end [bytes]."""
@@ -216,6 +221,17 @@ class RunDirectory:
 
     def file(self, name: str) -> Path:
         return self.path / name
+
+    def write_scenario(self, scenario: config.Scenario) -> Path:
+        """The run's scenario, as it runs (shortened, with --ros's reports), in scenario.yaml:
+        written once, what a process of the run started reads (none derives it again)."""
+        path = self.file(SCENARIO)
+        try:
+            path.write_text(yaml.safe_dump(scenario.model_dump(mode="json")), encoding="utf-8")
+        except OSError as exc:
+            path.unlink(missing_ok=True)
+            raise OutputError(f"{path}: not written: {exc.strerror or exc}") from None
+        return path
 
     def trace_writer(self, columns: Sequence[str]) -> TraceWriter:
         return TraceWriter(self.file(TRACE), columns)

@@ -24,6 +24,7 @@ from deploy.lifetime import uninterrupted
 from deploy.pacing import Terminated, termination_as_interrupt
 from deploy.record.columns import HIL_COLUMNS, hil_row
 from deploy.record.outputs import BackgroundWriter, RunDirectory, TraceWriter, output_failed
+from deploy.reports import RunSummary
 from deploy.session import RunSession, controller_figures, firmware_figures
 from firmware_sim.node import FirmwareNode
 from mecanum import config
@@ -52,8 +53,6 @@ class InProcessRun:
     ) -> None:
         """``ros``: publish on ROS 2 and take its requests (--ros; deploy/ros/), paced by
         ``ros.realtime_factor``."""
-        from deploy.operator import close_channels, start_channels
-
         self.scenario = scenario
         self.out = out
         self.channel = channel or unique_channel()
@@ -70,58 +69,73 @@ class InProcessRun:
         self.error: str | None = None
         # Acquired in one order and released in reverse by the session, also when a later
         # step fails (a busy operator port must not leave buses, files or threads behind).
-        self.session = session = RunSession(scenario, out, self.mode)
+        self.session = RunSession(scenario, out, self.mode)
         try:
-            self.bus_log = session.acquire(BusLog(out.file(CAN_LOG)), BusLog.close) if out else None
-            self.firmware_end = session.node_bus(
-                "firmware", "virtual", self.channel, self._now, self._tap(to_host=True)
-            )
-            self.controller_end = session.node_bus(
-                "controller", "virtual", self.channel, self._now, self._tap(to_host=False)
-            )
-            self.firmware_bus = self.firmware_end.bus
-            self.controller_bus = self.controller_end.bus
-            self.node_faults = NodeFaults(scenario.faults)
-            self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
-            self.controller = ControllerNode(scenario, self.controller_bus)
-            self.channels = session.acquire(
-                start_channels(self.controller, scenario.operator, operator_port)
-                if operator
-                else [],
-                close_channels,
-            )
-            if ros:
-                from deploy.ros.bridge import RosBridge
-                from deploy.ros.records import RecordMaker
-
-                self.ros = session.acquire(
-                    RosBridge(scenario, self.controller, lockstep=True, truth=True),
-                    self._close_ros,
-                )
-                self.ros.channel.start()
-                self._records = RecordMaker(self.controller)
-            self.trace: TraceWriter | None = (
-                session.acquire(out.trace_writer(HIL_COLUMNS), TraceWriter.close) if out else None
-            )
-            self.telemetry = None
-            if out is not None:
-                from deploy.record.telemetry import RECORDING, Telemetry
-
-                self.telemetry = session.acquire(
-                    Telemetry(out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"),
-                    self._close_telemetry,
-                )
-            # The trace is written in step with the run, as can.log is: a disk that fills keeps
-            # both up to the same moment (a thread of its own fell seconds of rows behind a
-            # run this fast, which the full disk then took). The viewer's stream is the slow
-            # sink: it has the thread, drained before the files it writes close (released
-            # first: acquired last).
-            sinks = [self.telemetry] if self.telemetry is not None else []
-            self.writer = session.acquire(BackgroundWriter(sinks), BackgroundWriter.drain)
+            self._open_nodes(noise)
+            self._open_channels(operator, operator_port, ros)
+            self._open_outputs(viewer)
         except BaseException:
-            session.close()
+            self.session.close()
             raise
         self._closed = False
+
+    def _open_nodes(self, noise: bool) -> None:
+        """can.log, both nodes' ends of the virtual bus, and the nodes on them."""
+        scenario, session, out = self.scenario, self.session, self.out
+        self.bus_log = session.acquire(BusLog(out.file(CAN_LOG)), BusLog.close) if out else None
+        self.firmware_end = session.node_bus(
+            "firmware", "virtual", self.channel, self._now, self._tap(to_host=True)
+        )
+        self.controller_end = session.node_bus(
+            "controller", "virtual", self.channel, self._now, self._tap(to_host=False)
+        )
+        self.firmware_bus = self.firmware_end.bus
+        self.controller_bus = self.controller_end.bus
+        self.node_faults = NodeFaults(scenario.faults)
+        self.firmware = FirmwareNode(scenario, self.firmware_bus, noise=noise)
+        self.controller = ControllerNode(scenario, self.controller_bus)
+
+    def _open_channels(self, operator: bool, operator_port: int | None, ros: bool) -> None:
+        """The operator's channels (``operator``) and the ROS 2 bridge (``ros``)."""
+        from deploy.operator import close_channels, start_channels
+
+        scenario, session = self.scenario, self.session
+        self.channels = session.acquire(
+            start_channels(self.controller, scenario.operator, operator_port) if operator else [],
+            close_channels,
+        )
+        if ros:
+            from deploy.ros.bridge import RosBridge
+            from deploy.ros.records import RecordMaker
+
+            self.ros = session.acquire(
+                RosBridge(scenario, self.controller, lockstep=True, truth=True),
+                self._close_ros,
+            )
+            self.ros.channel.start()
+            self._records = RecordMaker(self.controller)
+
+    def _open_outputs(self, viewer: str) -> None:
+        """trace.csv and run.rrd (with the ``viewer``'s stream), when the run has a folder."""
+        scenario, session, out = self.scenario, self.session, self.out
+        self.trace: TraceWriter | None = (
+            session.acquire(out.trace_writer(HIL_COLUMNS), TraceWriter.close) if out else None
+        )
+        self.telemetry = None
+        if out is not None:
+            from deploy.record.telemetry import RECORDING, Telemetry
+
+            self.telemetry = session.acquire(
+                Telemetry(out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"),
+                self._close_telemetry,
+            )
+        # The trace is written in step with the run, as can.log is: a disk that fills keeps
+        # both up to the same moment (a thread of its own fell seconds of rows behind a run
+        # this fast, which the full disk then took). The viewer's stream is the slow sink: it
+        # has the thread, drained before the files it writes close (released first: acquired
+        # last).
+        sinks = [self.telemetry] if self.telemetry is not None else []
+        self.writer = session.acquire(BackgroundWriter(sinks), BackgroundWriter.drain)
 
     @property
     def operator_url(self) -> str | None:
@@ -286,13 +300,18 @@ class InProcessRun:
 
     def summary(self, trace: np.ndarray | None = None) -> dict[str, Any]:
         """summary.json's content; ``trace``: :meth:`recorded`, when the caller has it already."""
+        return self._summary(self.recorded() if trace is None else trace).as_dict()
+
+    def _summary(self, trace: np.ndarray) -> RunSummary:
         controller, firmware = self.controller, self.firmware
-        figures = controller_figures(controller, self.controller_end, self.channels)
-        figures["error"] = self.error
-        figures["recording_lost"] = self.recording_lost()
-        figures["ros"] = self.ros_figures
+        figures = {
+            **controller_figures(controller, self.controller_end, self.channels),
+            "error": self.error,
+            "recording_lost": self.recording_lost(),
+            "ros": self.ros_figures,
+        }
         return self.session.summary(
-            self.recorded() if trace is None else trace,
+            trace,
             controller.supervisor.events,
             figures,
             firmware_figures(firmware, self.firmware_end),
@@ -310,6 +329,6 @@ class InProcessRun:
         self._closed = True
         self.session.close()
         trace = self.recorded()
-        summary = self.summary(trace)
+        summary = self._summary(trace)
         self.session.finish(trace, summary, "HIL run")
-        return summary
+        return summary.as_dict()

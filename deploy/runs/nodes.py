@@ -13,8 +13,9 @@ import math
 import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -27,6 +28,7 @@ from deploy.operator import close_channels, serve_channels_until, start_channels
 from deploy.pacing import (
     COLLECT_EVERY,
     LoopTiming,
+    SchedulerState,
     Terminated,
     default_slice,
     lock_memory,
@@ -40,10 +42,14 @@ from deploy.pacing import (
 )
 from deploy.record.columns import NODE_COLUMNS
 from deploy.record.outputs import RunDirectory, WholeLineFile, output_failed, read_trace
-from deploy.session import RunSession, controller_figures, firmware_figures
+from deploy.reports import ControllerReport, DriveReport, ProcessDeath
+from deploy.session import NodeBus, RunSession, controller_figures, firmware_figures
 from firmware_sim.node import PLANT_COLUMNS, FirmwareNode
 from mecanum import config
 from mecanum.errors import BusError, MecanumHilError
+
+if TYPE_CHECKING:
+    from deploy.record.recorder import Recorder
 
 log = logging.getLogger(__name__)
 
@@ -52,323 +58,409 @@ CONTROLLER_TRACE = "controller.csv"
 CONTROLLER_SUMMARY = "controller.json"
 FIRMWARE_SUMMARY = "firmware.json"
 PLANT_FLUSH = 500
+"""Every how many drive ticks plant.csv is handed to the OS."""
 CATCH_UP = 0.05
 """[s] The most simulated time the real-time drives advance in one call before reading the bus
 again."""
-"""Every how many drive ticks plant.csv is handed to the OS."""
 RECORDER_CHECK = 10
 """Every how many periods the loop looks whether the recorder process lives (one waitpid)."""
-NODE_FAULT_KEYS = ("controller_stopped_at", "last_command_at")
-"""The node-fault figures a controller process can know by itself."""
 
 
-def run_controller(
-    scenario: config.Scenario,
-    interface: str,
-    channel: str,
-    out: RunDirectory,
-    start_at: float | None = None,
-    operator_port: int | None = None,
-    trace_name: str = CONTROLLER_TRACE,
-    announce: Callable[[str], None] = log.info,
-    recording: bool = True,
-    bus_log: bool = True,
-    run_summary: bool = False,
-    figures: bool = True,
-    keep: dict[str, Any] | None = None,
-    ros: bool = False,
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class RealtimeScheduling:
+    """What a real-time loop got of the host: SCHED_FIFO, a short slice, locked memory."""
+
+    previous: SchedulerState | None
+    """The scheduler before SCHED_FIFO (None: not applied)."""
+    slice: float | None
+    """The fair scheduler's slice asked for without SCHED_FIFO [s] (None: not asked, or not
+    granted)."""
+    memory_locked: bool
+
+    @classmethod
+    def take(cls, priority: int | None) -> RealtimeScheduling:
+        """SCHED_FIFO at ``priority``, else a short slice; memory locked."""
+        previous = use_realtime_priority(priority)
+        # Without SCHED_FIFO, a short fair-scheduler slice lets the loop preempt busy tasks on
+        # waking.
+        short = None if previous is not None else request_short_slice()
+        return cls(previous, short, lock_memory())
+
+    @property
+    def realtime_priority(self) -> bool:
+        return self.previous is not None
+
+    def restore(self) -> None:
+        """The loop is over: a caller's later processes must not inherit SCHED_FIFO."""
+        restore_priority(self.previous)
+        if self.slice is not None:
+            default_slice()
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """How a real-time controller joins its bus and what it writes."""
+
+    interface: str
+    """The python-can interface of its bus."""
+    channel: str
+    start_at: float | None = None
+    """Its t = 0, a monotonic instant shared with the drives' process (None: now)."""
+    operator_port: int | None = None
+    """The operator's TCP port (None: the scenario's; 0: any free one)."""
+    trace_name: str = CONTROLLER_TRACE
+    announce: Callable[[str], None] = log.info
+    """Where the operator channel's address is said."""
+    recording: bool = True
+    """Also write run.rrd."""
+    bus_log: bool = True
+    """Also write can.log (the frames this node sends and receives)."""
+    run_summary: bool = False
+    """The controller is the whole run (on a robot): it also writes summary.json (the run's
+    schema; the position error of its odometry, the only pose it knows)."""
+    figures: bool = True
+    """With ``run_summary``: also figure.png, as every runner does."""
+    ros: bool = False
+    """A ROS 2 process publishes the loop's records and takes requests (--ros; deploy/ros/),
+    its requests served in the idle wait as the operator's lines are."""
+
+
+class RealtimeController:
     """The controller node on a real-time loop until the scenario ends, a stop, or a signal.
-
-    ``run_summary``: the controller is the whole run (on a robot): it also writes summary.json
-    (the run's schema; the position error of its odometry, the only pose it knows) and, with
-    ``figures``, figure.png, as every runner does.
 
     The loop's thread is the process's only busy thread: the trace, can.log and run.rrd are
     written by the recorder process, and the operator channel is served in the loop's idle
-    wait (a bounded number of lines a period). ``recording``: also write run.rrd;
-    ``bus_log``: also write can.log (the frames this node sends and receives). ``ros``: a
-    ROS 2 process publishes the loop's records and takes requests (--ros; deploy/ros/), its
-    requests served in the idle wait as the operator's lines are.
+    wait (a bounded number of lines a period). What it acquires (the recorder, its bus, the
+    operator channels, the ROS bridge) is its session's, released by :meth:`run`'s end, or at
+    once when acquiring a later one failed.
     """
-    from deploy.record.recorder import Recorder
 
-    session = RunSession(scenario, out, "controller")
-    clock = {"t": 0.0}
-    held: dict[str, ControllerNode] = {}
-    ros_figures: dict[str, Any] = {}
+    node: ControllerNode
+    """The controller node, once made (the recorder's last writes need it when it exists)."""
 
-    def close_recorder(recorder: Recorder) -> None:
-        """The recorder's last writes: the switch events and the stop, once the node ran."""
-        if "node" in held:
-            node = held["node"]
+    def __init__(
+        self, scenario: config.Scenario, out: RunDirectory, options: ControllerOptions
+    ) -> None:
+        self.scenario = scenario
+        self.out = out
+        self.options = options
+        self.session = RunSession(scenario, out, "controller")
+        self.t = 0.0
+        """The node time of the period being stepped [s]."""
+        self.periods = 0
+        self.recorder_death: ProcessDeath | None = None
+        """The recorder's death, once the loop noticed it."""
+        self.ros_figures: dict[str, Any] | None = None
+        self.interrupted: str | None = None
+        """'SIGINT' or 'SIGTERM' once a signal ended the loop."""
+        self.report: ControllerReport | None = None
+        """What the run reports, once it ended (whether :meth:`run` returned or raised)."""
+        self.node_faults = NodeFaults(scenario.faults)
+        self.timing = LoopTiming()
+        self.bridge: Any = None
+        """The ROS 2 bridge of --ros (deploy.ros.bridge.RosBridge), or None."""
+        try:
+            self._acquire()
+        except BaseException:
+            self.session.close()
+            raise
+
+    def _acquire(self) -> None:
+        from deploy.record.recorder import Recorder
+
+        scenario, options, session = self.scenario, self.options, self.session
+        recorder = Recorder(
+            self.out.path, scenario, NODE_COLUMNS, "controller", bus_log=options.bus_log,
+            recording=options.recording, trace_name=options.trace_name,
+        )  # fmt: skip
+        self.recorder = session.acquire(recorder, self._close_recorder)
+        self.end = session.node_bus(
+            "controller", options.interface, options.channel, self._now,
+            on_send=self._sent, on_recv=self._received,
+        )  # fmt: skip
+        self.node = ControllerNode(scenario, self.end.bus)
+        self.channels = session.acquire(
+            start_channels(self.node, scenario.operator, options.operator_port, threaded=False),
+            close_channels,
+        )
+        if options.ros:
+            from deploy.ros.bridge import RosBridge
+            from deploy.ros.records import RecordMaker
+
+            self.bridge = session.acquire(
+                RosBridge(scenario, self.node, lockstep=False), self._close_ros
+            )
+            self.channels = [*self.channels, self.bridge.channel]
+            self.records = RecordMaker(self.node)
+
+    def _now(self) -> float:
+        return self.t
+
+    def _sent(self, message: can.Message) -> None:
+        self.recorder.frame(message, self.t, rx=False)
+
+    def _received(self, message: can.Message) -> None:
+        self.recorder.frame(message, self.t, rx=True)
+
+    def _close_recorder(self, recorder: Recorder) -> None:
+        """The recorder's last writes: the switch events and the stop, once the node exists."""
+        node = getattr(self, "node", None)
+        if node is not None:
             recorder.close(node.supervisor.events, node.stop_reason, node.tau)
         else:
             recorder.close()
 
-    try:
-        recorder = session.acquire(
-            Recorder(
-                out.path,
-                scenario,
-                NODE_COLUMNS,
-                "controller",
-                bus_log=bus_log,
-                recording=recording,
-                trace_name=trace_name,
-            ),
-            close_recorder,
-        )
-        end = session.node_bus(
-            "controller",
-            interface,
-            channel,
-            lambda: clock["t"],
-            on_send=lambda m: recorder.frame(m, clock["t"], rx=False),
-            on_recv=lambda m: recorder.frame(m, clock["t"], rx=True),
-        )
-        node = held["node"] = ControllerNode(scenario, end.bus)
-        channels = session.acquire(
-            start_channels(node, scenario.operator, operator_port, threaded=False),
-            close_channels,
-        )
-        bridge = None
-        if ros:
-            from deploy.ros.bridge import RosBridge
-            from deploy.ros.records import RecordMaker
+    def _close_ros(self, bridge: Any) -> None:
+        self.ros_figures = bridge.close()
 
-            bridge = session.acquire(
-                RosBridge(scenario, node, lockstep=False),
-                lambda b: ros_figures.update(b.close()),
-            )
-            channels = [*channels, bridge.channel]
-            records = RecordMaker(node)
-    except BaseException:
-        session.close()
-        raise
-    node_faults = NodeFaults(scenario.faults)
-    for channel_object in channels:
-        if hasattr(channel_object, "url"):
-            announce(f"operator channel on {channel_object.url}")
-    previous_scheduler = use_realtime_priority(scenario.controller.realtime_priority)
-    realtime_priority = previous_scheduler is not None
-    # Without SCHED_FIFO, a short fair-scheduler slice lets the loop preempt busy tasks on waking.
-    scheduler_slice = None if realtime_priority else request_short_slice()
-    memory_locked = lock_memory()
-    timing = LoopTiming()
-    start = time.monotonic() if start_at is None else start_at
-    if bridge is not None:
-        bridge.set_start(start)  # ROS stamps: the wall clock's time of node time t
-    started = time.perf_counter()
-    interrupted: str | None = None
+    def run(self) -> ControllerReport:
+        """Run the loop to its end; writes controller.json (and, with ``run_summary``, the
+        run's outputs). A signal is raised again once the robot stopped and the outputs are
+        written."""
+        for channel in self.channels:
+            if hasattr(channel, "url"):
+                self.options.announce(f"operator channel on {channel.url}")
+        scheduling = RealtimeScheduling.take(self.scenario.controller.realtime_priority)
+        self.start = time.monotonic() if self.options.start_at is None else self.options.start_at
+        if self.bridge is not None:
+            self.bridge.set_start(self.start)  # ROS stamps: the wall clock's time of node time t
+        started = time.perf_counter()
+        try:
+            with termination_as_interrupt(), quiet_collector():
+                self._loop()
+        finally:
+            with uninterrupted():  # the stop and the outputs are not cut short by a signal
+                # The loop is over: what remains (the recorder's last writes, the merge) is no
+                # longer real-time work.
+                scheduling.restore()
+                wall = time.perf_counter() - started
+                self.session.close()
+                self.report = self._report(wall, scheduling)
+                write_figures(self.out.file(CONTROLLER_SUMMARY), self.report.as_dict())
+                if self.options.run_summary:
+                    self._write_run_summary(self.report)
+        if self.interrupted == "SIGTERM":
+            raise Terminated(self.interrupted)
+        if self.interrupted:
+            raise KeyboardInterrupt(self.interrupted)
+        return self.report
 
-    def idle(deadline: float) -> None:
-        serve_channels_until(channels, deadline)
+    def _loop(self) -> None:
+        """The paced loop, and the stop that what ended it calls for."""
+        scenario = self.scenario
+        try:
+            paced_loop(scenario.period, self.start, self._step, self.timing, COLLECT_EVERY,
+                       idle=self._idle)  # fmt: skip
+            if self.recorder_death is not None:
+                self._stop_for(f"{self.recorder_death.cause} at t={self.t:.2f} s", announce=False)
+        except KeyboardInterrupt as exc:
+            self.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+            self._stop_for(f"interrupted by {self.interrupted}")
+        except BaseException as exc:
+            self._stop_for(f"error: {exc}", announce=False)  # the caller reports the error
+            raise
 
-    lost_recorder: dict[str, Any] = {}
-    periods = {"n": 0}
+    def _idle(self, deadline: float) -> None:
+        serve_channels_until(self.channels, deadline)
 
-    def recorder_lost(t: float) -> bool:
-        """Whether the recorder died, and the run stops for it (``recording.on_loss``)."""
-        if lost_recorder or recorder.check_alive():
-            return False
-        lost_recorder.update(process="recorder", cause=recorder.died, noticed_at=t)
-        then = "the run stops" if scenario.recording.on_loss == "stop" else "the run goes on"
-        text = f"{recorder.died} at t={t:.2f} s: nothing more is recorded, {then}"
-        log.error("%s", text)
-        output_failed(text, said=True)
-        return scenario.recording.on_loss == "stop"
-
-    def step(t: float) -> bool:
-        clock["t"] = t
-        if not node_faults.controller_alive(t):
+    def _step(self, t: float) -> bool:
+        """One period at node time ``t`` [s]; whether the loop goes on."""
+        self.t = t
+        if not self.node_faults.controller_alive(t):
             return False  # the injected death of the controller: no stop, the watchdogs act
+        node = self.node
         row = node.step(t)
         if row is not None:
-            recorder.row((*row, t))
-        if bridge is not None:
-            jitter = timing.jitter
-            bridge.put(records.make(t, row, jitter[-1] if jitter else math.nan))
-        periods["n"] += 1
-        if periods["n"] % RECORDER_CHECK == 0 and not node.ended and recorder_lost(t):
+            self.recorder.row((*row, t))
+        if self.bridge is not None:
+            jitter = self.timing.jitter
+            self.bridge.put(self.records.make(t, row, jitter[-1] if jitter else math.nan))
+        self.periods += 1
+        if self.periods % RECORDER_CHECK == 0 and not node.ended and self._recorder_lost(t):
             return False
         return not node.ended
 
-    def stop_for(reason: str, announce: bool = True) -> None:
+    def _recorder_lost(self, t: float) -> bool:
+        """Whether the recorder died, and the run stops for it (``recording.on_loss``)."""
+        recorder = self.recorder
+        if self.recorder_death is not None or recorder.check_alive():
+            return False
+        self.recorder_death = ProcessDeath("recorder", str(recorder.died), noticed_at=t)
+        stops = self.scenario.recording.on_loss == "stop"
+        then = "the run stops" if stops else "the run goes on"
+        text = f"{recorder.died} at t={t:.2f} s: nothing more is recorded, {then}"
+        log.error("%s", text)
+        output_failed(text, said=True)
+        return stops
+
+    def _stop_for(self, reason: str, announce: bool = True) -> None:
         """Stop the robot and keep listening until the drives report IDLE (bounded)."""
         with uninterrupted():
-            next_step = paced_steps(scenario.period, start, step)
+            next_step = paced_steps(self.scenario.period, self.start, self._step)
             try:
-                row = node.safe_stop(reason, clock["t"], announce)
+                row = self.node.safe_stop(reason, self.t, announce)
                 if row is not None:
-                    recorder.row((*row, clock["t"]))
-                while node.state is NodeState.STOPPING:
+                    self.recorder.row((*row, self.t))
+                while self.node.state is NodeState.STOPPING:
                     next_step()
             except Exception as exc:  # the error that ended the run is the one reported
                 log.info("while waiting for the drives to report IDLE: %s", exc)
 
-    try:
-        with termination_as_interrupt(), quiet_collector():
-            try:
-                paced_loop(scenario.period, start, step, timing, COLLECT_EVERY, idle=idle)
-                if lost_recorder:
-                    stop_for(f"{lost_recorder['cause']} at t={clock['t']:.2f} s", announce=False)
-            except KeyboardInterrupt as exc:
-                interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-                stop_for(f"interrupted by {interrupted}")
-            except BaseException as exc:
-                stop_for(f"error: {exc}", announce=False)  # the caller reports the error
-                raise
-    finally:
-        with uninterrupted():  # the stop and the outputs are not cut short by a signal
-            # The loop is over: what remains (the recorder's last writes, the merge) is no longer
-            # real-time work, and a caller's later processes must not inherit SCHED_FIFO.
-            restore_priority(previous_scheduler)
-            if scheduler_slice is not None:
-                default_slice()
-            wall = time.perf_counter() - started
-            session.close()
-            recorded = recorder.figures
-            summary = {
-                **controller_figures(node, end, channels),
-                **node_faults.figures(node.last_command_at, node.stop_time),
-                "bus_bits": recorded.get("bits", 0),
-                "recording_lost": {
-                    "rows": recorded.get("lost_rows", 0),
-                    "frames": recorded.get("lost_frames", 0),
-                },
-                "wall_time": wall,
-                "process_died": lost_recorder or None,
-                "ros": ros_figures or None,
-                "interrupted": interrupted,
-                "realtime_priority": realtime_priority,
-                "scheduler_slice": scheduler_slice,
-                "memory_locked": memory_locked,
-                **timing.figures(),
-            }
-            if keep is not None:
-                keep.update(summary)  # the caller's, whether it returns or raises
-            write_figures(out.file(CONTROLLER_SUMMARY), summary)
-            if run_summary:
-                try:
-                    _write_run_summary(session, out.file(trace_name), node, summary, figures)
-                except (OSError, ValueError, MecanumHilError) as exc:
-                    # What ended the run must not be hidden by its summary failing.
-                    output_failed(f"summary.json not written: {exc}")
-    if interrupted:
-        if interrupted == "SIGTERM":
-            raise Terminated(interrupted)
-        raise KeyboardInterrupt(interrupted)
-    return summary
+    def _report(self, wall: float, scheduling: RealtimeScheduling) -> ControllerReport:
+        node, recorded = self.node, self.recorder.figures
+        return ControllerReport(
+            counts=controller_figures(node, self.end, self.channels),
+            node_faults=self.node_faults.figures(node.last_command_at, node.stop_time),
+            bus_bits=recorded.get("bits", 0),
+            recording_lost={
+                "rows": recorded.get("lost_rows", 0),
+                "frames": recorded.get("lost_frames", 0),
+            },
+            wall_time=wall,
+            process_died=self.recorder_death,
+            ros=self.ros_figures or None,
+            interrupted=self.interrupted,
+            realtime_priority=scheduling.realtime_priority,
+            scheduler_slice=scheduling.slice,
+            memory_locked=scheduling.memory_locked,
+            timing=self.timing.figures(),
+        )
+
+    def _write_run_summary(self, report: ControllerReport) -> None:
+        """summary.json (and figure.png) of a controller that is the whole run; a failure is
+        said in one line: what ended the run must not be hidden by its summary failing."""
+        trace_path = self.out.file(self.options.trace_name)
+        try:
+            columns, rows = read_trace(trace_path)
+            if columns != NODE_COLUMNS:
+                raise MecanumHilError(f"{trace_path.name}: unexpected columns")
+            summary = self.session.summary(
+                rows, self.node.supervisor.events, report.as_dict(), None,
+                wall=report.wall_time, pids={"controller": os.getpid()},
+                bus_bits=report.bus_bits, columns=NODE_COLUMNS,
+            )  # fmt: skip
+            self.session.finish(rows, summary, "controller", NODE_COLUMNS, self.options.figures)
+        except (OSError, ValueError, MecanumHilError) as exc:
+            output_failed(f"summary.json not written: {exc}")
 
 
-def _write_run_summary(
-    session: RunSession,
-    trace_path: Path,
-    node: ControllerNode,
-    figures: dict[str, Any],
-    draw: bool = True,
-) -> None:
-    columns, rows = read_trace(trace_path)
-    if columns != NODE_COLUMNS:
-        raise MecanumHilError(f"{trace_path.name}: unexpected columns")
-    summary = session.summary(
-        rows,
-        node.supervisor.events,
-        figures,
-        {},
-        wall=figures["wall_time"],
-        pids={"controller": os.getpid()},
-        bus_bits=figures["bus_bits"],
-        columns=NODE_COLUMNS,
-    )
-    session.finish(rows, summary, "controller", NODE_COLUMNS, figures=draw)
+@dataclass(frozen=True)
+class DrivesOptions:
+    """How the real-time simulated drives reach their bus and how long they serve."""
+
+    interface: str
+    channel: str
+    start_at: float | None = None
+    """Their t = 0, a monotonic instant shared with the controller's process (None: now)."""
+    noise: bool = True
+    duration: float | None = None
+    """[s] of node time to serve (None: until SIGTERM/SIGINT)."""
+    serve: Callable[[str], None] | None = None
+    """The drives host the bus themselves, a python-can-remote server on 127.0.0.1 (its URL is
+    handed to ``serve``), as a CAN adapter would be hardware beside the drives."""
+    datagram: bool = False
+    """With ``serve``: the two-node datagram bus instead (:mod:`deploy.bus.datagram`)."""
 
 
-def run_firmware(
-    scenario: config.Scenario,
-    interface: str,
-    channel: str,
-    out: RunDirectory | None,
-    start_at: float | None = None,
-    noise: bool = True,
-    duration: float | None = None,
-    serve: Callable[[str], None] | None = None,
-    datagram: bool = False,
-) -> None:
-    """The firmware simulator until SIGTERM/SIGINT (or ``duration`` [s] of node time).
+class RealtimeDrives:
+    """The firmware simulator in real time until SIGTERM/SIGINT (or its ``duration``).
 
-    With ``out``: the plant's true pose (plant.csv) and the node's counts (firmware.json).
-    ``serve``: the drives host the bus themselves, a python-can-remote server on 127.0.0.1
-    (its URL is handed to ``serve``), as a CAN adapter would be hardware beside the drives;
-    with ``datagram``, the two-node datagram bus instead (:mod:`deploy.bus.datagram`).
+    With an output folder: the plant's true pose (plant.csv) and the node's counts
+    (firmware.json, :class:`DriveReport`).
     """
-    # The simulated drives stand for hardware: in real time they get the controller's priority,
-    # first, so that the threads of the bus server they host inherit it.
-    if use_realtime_priority(scenario.controller.realtime_priority) is None:
-        request_short_slice()
-    lock_memory()
-    session = RunSession(scenario, out, "firmware")
-    clock = {"t": 0.0}
-    try:
-        if serve is not None and datagram:
-            end = session.node_bus("firmware", "datagram-host", "", lambda: clock["t"])
-            serve(end.bus.channel_info)
-        else:
-            if serve is not None:
-                server = session.acquire(LoopbackServer(), LoopbackServer.close)
-                interface, channel = "virtual", server.channel
-            end = session.node_bus("firmware", interface, channel, lambda: clock["t"])
-            if serve is not None:
-                serve(server.url)
-    except BaseException:
-        session.close()
-        raise
-    node_faults = NodeFaults(scenario.faults)
-    node = FirmwareNode(scenario, end.bus, noise=noise)
-    start = time.monotonic() if start_at is None else start_at
-    # Whole rows only, and a full disk never raised into the drives' loop (they go on).
-    plant_file = WholeLineFile(out.file(PLANT_TRACE)) if out else None
-    plant = csv.writer(plant_file, lineterminator="\n") if plant_file else None
-    if plant:
-        plant.writerow(("t_node", *PLANT_COLUMNS))
-    sample_every = max(1, round(scenario.drive.encoder_period / scenario.physics_step))
-    tick = max(scenario.physics_step, 0.001)
-    # A host too slow for the physics: each call simulates a bounded span and reads the bus
-    # again, so the simulated time lags the wall clock (measured below) instead of each call
-    # catching up on a longer span than the last, answering ever later.
-    catch_up = max(1, math.ceil(CATCH_UP / node.dt))
-    behind = {"max": 0.0}
 
-    def step(t: float) -> bool:
-        clock["t"] = t
-        if not node_faults.firmware_alive(t) and not node.silent:
+    def __init__(
+        self, scenario: config.Scenario, out: RunDirectory | None, options: DrivesOptions
+    ) -> None:
+        self.scenario = scenario
+        self.out = out
+        self.options = options
+        self.t = 0.0
+        """The node time of the tick being stepped [s]."""
+        self.behind = 0.0
+        """The most the simulated time fell behind the wall clock [s]."""
+        # The simulated drives stand for hardware: in real time they get the controller's
+        # priority, first, so that the threads of the bus server they host inherit it.
+        if use_realtime_priority(scenario.controller.realtime_priority) is None:
+            request_short_slice()
+        lock_memory()
+        self.session = RunSession(scenario, out, "firmware")
+        try:
+            self.end = self._open_bus()
+        except BaseException:
+            self.session.close()
+            raise
+        self.node_faults = NodeFaults(scenario.faults)
+        self.node = FirmwareNode(scenario, self.end.bus, noise=options.noise)
+        self.sample_every = max(1, round(scenario.drive.encoder_period / scenario.physics_step))
+        self.tick = max(scenario.physics_step, 0.001)
+        # A host too slow for the physics: each call simulates a bounded span and reads the bus
+        # again, so the simulated time lags the wall clock (measured) instead of each call
+        # catching up on a longer span than the last, answering ever later.
+        self.catch_up = max(1, math.ceil(CATCH_UP / self.node.dt))
+
+    def _open_bus(self) -> NodeBus:
+        """The drives' end of the bus: hosted here (``serve``) or joined."""
+        options, session = self.options, self.session
+        serve = options.serve
+        if serve is not None and options.datagram:
+            end = session.node_bus("firmware", "datagram-host", "", self._now)
+            serve(end.bus.channel_info)
+            return end
+        if serve is None:
+            return session.node_bus("firmware", options.interface, options.channel, self._now)
+        server = session.acquire(LoopbackServer(), LoopbackServer.close)
+        end = session.node_bus("firmware", "virtual", server.channel, self._now)
+        serve(server.url)
+        return end
+
+    def _now(self) -> float:
+        return self.t
+
+    def run(self) -> None:
+        """Serve until the end; then plant.csv closed and firmware.json written."""
+        out = self.out
+        start = time.monotonic() if self.options.start_at is None else self.options.start_at
+        # Whole rows only, and a full disk never raised into the drives' loop (they go on).
+        self.plant_file = WholeLineFile(out.file(PLANT_TRACE)) if out else None
+        self.plant = csv.writer(self.plant_file, lineterminator="\n") if self.plant_file else None
+        if self.plant:
+            self.plant.writerow(("t_node", *PLANT_COLUMNS))
+        try:
+            with termination_as_interrupt():
+                paced_loop(self.tick, start, self._step)
+        finally:
+            if self.plant_file is not None:
+                self.plant_file.close()
+            self.session.close()
+            if out is not None:
+                write_figures(out.file(FIRMWARE_SUMMARY), self.report().as_dict())
+
+    def _step(self, t: float) -> bool:
+        """One tick at node time ``t`` [s]; whether the drives go on."""
+        self.t = t
+        node = self.node
+        if not self.node_faults.firmware_alive(t) and not node.silent:
             node.silence()
         try:
-            node.step(t, catch_up)
+            node.step(t, self.catch_up)
         except can.CanError as exc:  # the interface went down or vanished (ENETDOWN)
-            raise BusError(f"{interface_name(end.bus)}: {exc}") from exc
-        behind["max"] = max(behind["max"], t - node.t)
-        if plant is not None and node.ticks % sample_every < max(1, round(tick / node.dt)):
+            raise BusError(f"{interface_name(self.end.bus)}: {exc}") from exc
+        self.behind = max(self.behind, t - node.t)
+        plant, ticks = self.plant, node.ticks
+        if plant is not None and ticks % self.sample_every < max(1, round(self.tick / node.dt)):
             plant.writerow((repr(t), *map(repr, node.plant_row())))
             if node.ticks % PLANT_FLUSH == 0:
-                plant_file.flush()  # type: ignore[union-attr]
+                self.plant_file.flush()  # type: ignore[union-attr]
+        duration = self.options.duration
         return duration is None or t < duration
 
-    try:
-        with termination_as_interrupt():
-            paced_loop(tick, start, step)
-    finally:
-        if plant_file is not None:
-            plant_file.close()
-        session.close()
-        if out is not None:
-            figures = {
-                **firmware_figures(node, end),
-                "firmware_stopped_at": node_faults.firmware_stopped_at,
-                "behind_wall_clock_max": round(behind["max"], 4),
-            }
-            write_figures(out.file(FIRMWARE_SUMMARY), figures)
+    def report(self) -> DriveReport:
+        return replace(
+            firmware_figures(self.node, self.end),
+            firmware_stopped_at=self.node_faults.firmware_stopped_at,
+            behind_wall_clock_max=round(self.behind, 4),
+        )
 
 
 def write_figures(path: Path, figures: dict[str, Any]) -> None:

@@ -19,7 +19,7 @@ import can
 
 from deploy.bus.buses import open_bus, unique_channel
 from deploy.record.outputs import RunDirectory
-from deploy.runs.nodes import run_firmware
+from deploy.runs.nodes import DrivesOptions, RealtimeDrives
 from deploy.slcan.adapter import SlcanAdapter, Status
 from deploy.slcan.codec import LineSplitter
 from deploy.slcan.server import SerialLineServer
@@ -180,7 +180,8 @@ def serve_firmware(
     server = SlcanAdapterServer(host, port, scenario.bus.bitrate)
     announce(f"slcan adapter on {server.url}")
     try:
-        run_firmware(scenario, "virtual", server.channel, out, start_at, noise, duration)
+        options = DrivesOptions("virtual", server.channel, start_at, noise, duration)
+        RealtimeDrives(scenario, out, options).run()
     finally:
         server.close()
         figures = server.figures()

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from controller.form import ModelForm
 from controller.generic import compile_system
@@ -137,13 +136,14 @@ def _at_rate(
 ) -> config.Scenario:
     """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz);
     ``priority``: the SCHED_FIFO priority of its real-time runs."""
-    data = config.shortened(scenario, duration, longer=True).model_dump(mode="python")
-    data["controller"]["realtime_priority"] = priority
-    data["controller"]["rate_hz"] = rate
-    data["drive"]["encoder_period"] = max(1.0 / rate, 0.001)
-    data["drive"]["physics_step"] = min(scenario.drive.physics_step, 1.0 / rate)
-    data["operator"]["enabled"] = False
-    return config.Scenario.model_validate(data)
+    changes = {
+        "controller.realtime_priority": priority,
+        "controller.rate_hz": rate,
+        "drive.encoder_period": max(1.0 / rate, 0.001),
+        "drive.physics_step": min(scenario.drive.physics_step, 1.0 / rate),
+        "operator.enabled": False,
+    }
+    return config.override(config.shortened(scenario, duration, longer=True), changes, "bench")
 
 
 def bench_lockstep(
@@ -163,9 +163,7 @@ def bench_lockstep(
 
 def with_plant(scenario: config.Scenario, model: str) -> config.Scenario:
     """``scenario`` on the plant ``model`` (dynamic or kinematic)."""
-    data = scenario.model_dump(mode="json")
-    data["plant"]["model"] = model
-    return config.validate(data, "bench")
+    return config.override(scenario, {"plant.model": model}, "bench")
 
 
 def bench_plant_step(scenario: config.Scenario, steps: int) -> dict[str, Any]:
@@ -232,19 +230,17 @@ def realtime_run(
     stress: Callable[[str], object] | None = None,
     exclude: Callable[[], set[int]] = set,
 ) -> dict[str, Any]:
-    """One --realtime run of ``scenario`` (its file written into ``out``), as the CLI runs it.
+    """One --realtime run of ``scenario`` (in ``out``/run), as the CLI runs it.
 
     ``stress(operator_url)``: started once the operator channel is announced (the stress bench).
     The summary gains ``cpu``: each process's CPU time per period over the run's steady part
     (:func:`cpu_figures`); ``exclude()``: this process's children that are not the run's.
     """
     from deploy.record.outputs import RunDirectory
-    from deploy.runs.separate import STARTUP_GRACE, run_realtime
+    from deploy.runs.separate import STARTUP_GRACE, RealtimeOptions, run_realtime
     from deploy.tools.cpu import CpuWindow, in_function
 
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "scenario.yaml"
-    path.write_text(yaml.safe_dump(scenario.model_dump(mode="json")), encoding="utf-8")
     directory = RunDirectory(out / "run")
     directory.begin()
 
@@ -262,7 +258,7 @@ def realtime_run(
     )
     try:
         summary = run_realtime(
-            scenario, path, directory, noise=False, operator_port=0, announce=announce
+            scenario, directory, RealtimeOptions(noise=False, operator_port=0, announce=announce)
         )
     finally:
         window.stop()
@@ -331,12 +327,9 @@ def bench_stress(
 
     def run(rate: float, stressors: stress.Stressors) -> dict[str, Any]:
         at_rate = _at_rate(scenario, rate, duration, priority)
-        data = at_rate.model_dump(mode="python")
-        data["operator"]["enabled"] = True
+        served = config.override(at_rate, {"operator.enabled": True}, "bench")
         with tempfile.TemporaryDirectory(prefix="mecanum-stress-") as tmp:
-            return realtime_run(
-                config.Scenario.model_validate(data), Path(tmp), stressors.flood, stressors.pids
-            )
+            return realtime_run(served, Path(tmp), stressors.flood, stressors.pids)
 
     results = stress.bench_stress(run, [100.0, 500.0], duration, priority)
     results["duration"] = duration
@@ -478,9 +471,8 @@ def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, A
     from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
-    base = scenario.model_dump(mode="json")
-    if base.get("noise") is None:
-        base["noise"] = {"q": 0.0, "k": 1.0}
+    noisy = {"noise": {"q": 0.0, "k": 1.0}} if scenario.noise is None else {}
+    base = config.override(scenario, noisy, "bench").model_dump(mode="json")
     seeds = {"noise.seed": {"range": [1, runs + 1]}}
     spec = sweep.Sweep.model_validate({"scenario": "bench", "runner": "simulate", "vary": seeds})
     plan = sweep.plan(spec, Path("bench.yaml"), base, "bench")
