@@ -516,6 +516,19 @@ def bench_sweep(scenario: config.Scenario, quick: bool) -> dict[str, Any]:
 
 
 def format_table(results: dict[str, Any]) -> str:
+    """The bench's results as the text table it prints."""
+    lines = [
+        *_step_lines(results), *_realtime_lines(results), *_bus_lines(results),
+        *_sweep_lines(results["sweep"]),
+    ]  # fmt: skip
+    m0, m1 = results["machine_before"], results["machine_after"]
+    load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
+    lines.append(f"machine: {m0['cpus']} CPUs, {load}")
+    return "\n".join(lines)
+
+
+def _step_lines(results: dict[str, Any]) -> list[str]:
+    """The control step's, the node period's and the plant step's times; lockstep's speed."""
     step = results["control_step_us"]
     closed, generic, plain = (
         step[k]["median"] for k in ("closed_form", "generic", "reference_numpy")
@@ -545,7 +558,12 @@ def format_table(results: dict[str, Any]) -> str:
         lines.append(f"lockstep_realtime_factor ({model})")
         for rate, v in results[key].items():
             lines.append(f"  {rate:>6} Hz  {v['realtime_factor']:7.1f}x")
-    lines.append("realtime (lateness ms: p50 p99 max, deadline misses; the host's floor's)")
+    return lines
+
+
+def _realtime_lines(results: dict[str, Any]) -> list[str]:
+    """The real-time runs' lateness and deadline misses beside the host's floor; their CPU."""
+    lines = ["realtime (lateness ms: p50 p99 max, deadline misses; the host's floor's)"]
     nan = {"p50": math.nan, "p99": math.nan, "max": math.nan}
     for rate, v in results["realtime"].items():
         if rate == "work_us":
@@ -559,9 +577,13 @@ def format_table(results: dict[str, Any]) -> str:
             f"{f['p50']:.3f} {f['p99']:.3f} {f['max']:.3f}, misses "
             f"{floor.get('deadline_misses', '-')}"
         )
-    lines += format_cpu(results["realtime"])
+    return lines + format_cpu(results["realtime"])
+
+
+def _bus_lines(results: dict[str, Any]) -> list[str]:
+    """The bus load at each rate and bit rate; the SLCAN adapter's throughput."""
     bus = results["bus_load"]
-    lines.append("bus_load (8 frames per period + heartbeats, worst-case stuffing)")
+    lines = ["bus_load (8 frames per period + heartbeats, worst-case stuffing)"]
     for key in ("1000k", "500k"):
         fractions = "  ".join(
             f"{rate} Hz {100 * f:5.1f} %" for rate, f in bus[key].items() if rate != "max_rate_hz"
@@ -576,8 +598,12 @@ def format_table(results: dict[str, Any]) -> str:
             f"  node period {period['median']:7.1f} us median, {period['p99']:7.1f} p99 "
             f"(virtual bus {period['virtual_median']:.1f})",
         ]
-    campaign = results["sweep"]
-    lines.append("sweep (offline runs over seeds; overhead: Dask's cost per run)")
+    return lines
+
+
+def _sweep_lines(campaign: dict[str, Any]) -> list[str]:
+    """The offline campaigns on one and two workers."""
+    lines = ["sweep (offline runs over seeds; overhead: Dask's cost per run)"]
     for name in ("one_worker", "two_workers"):
         c = campaign[name]
         if c is not None:
@@ -589,7 +615,4 @@ def format_table(results: dict[str, Any]) -> str:
             )
     if campaign["speedup"] is not None:
         lines.append(f"  2 workers / 1: {campaign['speedup']:.2f}x")
-    m0, m1 = results["machine_before"], results["machine_after"]
-    load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
-    lines.append(f"machine: {m0['cpus']} CPUs, {load}")
-    return "\n".join(lines)
+    return lines
