@@ -255,6 +255,23 @@ def test_shortened_refuses_what_is_no_shorter_run(seconds, expected):
         config.shortened(config.validate(scenario_data()), seconds)
 
 
+def test_override_edits_by_dotted_key_and_validates_as_a_file_is():
+    scenario = config.validate(scenario_data(noise=None))
+    edited = config.override(
+        scenario, {"controller.rate_hz": 200.0, "noise": {"q": 0.0, "k": 1.0}, "noise.seed": 7}
+    )
+    assert (edited.controller.rate_hz, edited.noise.seed) == (200.0, 7)
+    assert edited.model_dump(exclude={"controller", "noise"}) == scenario.model_dump(
+        exclude={"controller", "noise"}
+    )
+    assert edited.controller.model_dump(exclude={"rate_hz"}) == scenario.controller.model_dump(
+        exclude={"rate_hz"}
+    )
+    assert scenario.controller.rate_hz != 200.0 and scenario.noise is None  # not edited
+    with pytest.raises(ConfigError, match=r"^bench: robot.wheel_radius = -1.0"):
+        config.override(scenario, {"robot.wheel_radius": -1.0}, "bench")
+
+
 def test_readme_reference_matches_the_schema():
     from mecanum.reference import markdown_reference
 

@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -35,6 +35,11 @@ from deploy.record.rings import (
 )
 from mecanum import config
 from mecanum.errors import MecanumHilError
+
+if TYPE_CHECKING:
+    from deploy.bus.buslog import BusLog
+    from deploy.record.outputs import TraceWriter
+    from deploy.record.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
@@ -140,48 +145,85 @@ def _serve(spec: RecorderSpec, conn: Any) -> None:
         return  # the run died while this process started: nothing will come
     # From now on its files are kept whole to the end: the pipe's end tells it the run died.
     parent_death_signal(0)
-    ending: tuple[Any, ...] | None = None
-    failed: str | None = None
+    recording = _Recording(conn, rows, frames, trace, bus_log, telemetry)
     try:
+        recording.until_ended()
+    finally:
+        recording.close()
+        rows.release()
+        frames.release()
+        with contextlib.suppress(BrokenPipeError, OSError):  # the run may be gone
+            conn.send(recording.figures())
+    ending = recording.ending
+    if ending == ("failed",):
+        sys.exit(WRITE_FAILED)
+
+
+class _Recording:
+    """The recorder process's writing, from its rings to its files, until the run's end."""
+
+    def __init__(
+        self,
+        conn: Any,
+        rows: SharedRing,
+        frames: SharedRing,
+        trace: TraceWriter,
+        bus_log: BusLog | None,
+        telemetry: Telemetry | None,
+    ) -> None:
+        self.conn = conn
+        self.rows, self.frames = rows, frames
+        self.trace, self.bus_log, self.telemetry = trace, bus_log, telemetry
+        self.ending: tuple[Any, ...] | None = None
+        """What ended it: ("close", events, stop_reason, stop_time), ("vanished",) (the run's
+        process died: what arrived is kept), ("failed",) (a file could not be written)."""
+        self.failed: str | None = None
+        """``PATH: reason`` of the file that could not be written."""
+
+    def until_ended(self) -> None:
+        """Take and write until the run says it has ended, vanishes, or a file fails."""
+        conn, trace, bus_log, telemetry = self.conn, self.trace, self.bus_log, self.telemetry
         while True:
             try:
                 if conn.poll(POLL):
-                    ending = conn.recv()
+                    self.ending = conn.recv()
             except (EOFError, OSError):
-                ending = ("vanished",)  # the run's process died: keep what arrived
-            batch = frames.take()
+                self.ending = ("vanished",)  # the run's process died: keep what arrived
+            batch = self.frames.take()
             if bus_log is not None and len(batch):
                 _log_frames(bus_log, batch)
-            for row in rows.take():
+            for row in self.rows.take():
                 values = row.tolist()
                 trace.write(values)
                 if telemetry is not None:
                     telemetry.write(values)
-            failed = trace.error or (bus_log.error if bus_log is not None else None)
-            if failed is not None:
+            self.failed = trace.error or (bus_log.error if bus_log is not None else None)
+            if self.failed is not None:
                 # Its files are whole up to the failure: the run notices this process's end
                 # (WRITE_FAILED), reads which file failed and why, and stops, or goes on
                 # unrecorded (recording.on_loss). The run says it, in one line.
-                ending = ("failed",)
-            if ending is not None:
-                break
-    finally:
-        trace.close()
-        figures: dict[str, Any] = {"frames": 0, "bits": 0, "failed": failed}
-        if bus_log is not None:
-            bus_log.close()
-            figures.update(frames=bus_log.frames, bits=bus_log.bits)
+                self.ending = ("failed",)
+            if self.ending is not None:
+                return
+
+    def close(self) -> None:
+        """Its files closed; run.rrd gets the switch events and the stop the run sent."""
+        self.trace.close()
+        if self.bus_log is not None:
+            self.bus_log.close()
+        telemetry, ending = self.telemetry, self.ending
         if telemetry is not None:
             if ending is not None and ending[0] == "close":
                 _, events, stop_reason, stop_time = ending
                 telemetry.events([SwitchEvent.from_dict(e) for e in events], stop_reason, stop_time)
             telemetry.close()
-        rows.release()
-        frames.release()
-        with contextlib.suppress(BrokenPipeError, OSError):  # the run may be gone
-            conn.send(figures)
-    if ending == ("failed",):
-        sys.exit(WRITE_FAILED)
+
+    def figures(self) -> dict[str, Any]:
+        """What it wrote, for the run: can.log's frames and bits, the file that failed."""
+        bus_log = self.bus_log
+        if bus_log is None:
+            return {"frames": 0, "bits": 0, "failed": self.failed}
+        return {"frames": bus_log.frames, "bits": bus_log.bits, "failed": self.failed}
 
 
 def whole_lines(path: Path) -> int:

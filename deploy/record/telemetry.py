@@ -250,6 +250,12 @@ class Telemetry:
         )
 
     def _static(self) -> None:
+        """What does not change over the run: the path, its zones, the series' styles."""
+        self._static_path()
+        self._static_styles()
+
+    def _static_path(self) -> None:
+        """The desired path, and the parts of it where dexterous mode is requested."""
         rr, rec, scenario = self.rr, self.rec, self.scenario
         reference = Reference(scenario.trajectory)
         times = np.arange(0.0, scenario.duration + 1e-9, 0.1)
@@ -281,6 +287,10 @@ class Telemetry:
                 ),
                 static=True,
             )
+
+    def _static_styles(self) -> None:
+        """The modes' states and each series' name and colour."""
+        rr, rec = self.rr, self.rec
         for name in ("requested", "active"):
             rec.log(
                 f"mode/{name}",

@@ -214,9 +214,9 @@ class RealtimeController:
         self.ros_figures = bridge.close()
 
     def run(self) -> ControllerReport:
-        """Run the loop to its end; writes controller.json (and, with ``run_summary``, the
-        run's outputs). A signal is raised again once the robot stopped and the outputs are
-        written."""
+        """Run the loop to its end, then stop the robot as what ended it calls for; writes
+        controller.json (and, with ``run_summary``, the run's outputs). A signal is raised
+        again once the robot stopped and the outputs are written."""
         for channel in self.channels:
             if hasattr(channel, "url"):
                 self.options.announce(f"operator channel on {channel.url}")
@@ -227,38 +227,37 @@ class RealtimeController:
         started = time.perf_counter()
         try:
             with termination_as_interrupt(), quiet_collector():
-                self._loop()
+                try:
+                    paced_loop(self.scenario.period, self.start, self._step, self.timing,
+                               COLLECT_EVERY, idle=self._idle)  # fmt: skip
+                    if self.recorder_death is not None:
+                        cause = self.recorder_death.cause
+                        self._stop_for(f"{cause} at t={self.t:.2f} s", announce=False)
+                except KeyboardInterrupt as exc:
+                    self.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+                    self._stop_for(f"interrupted by {self.interrupted}")
+                except BaseException as exc:
+                    self._stop_for(f"error: {exc}", announce=False)  # the caller reports it
+                    raise
         finally:
             with uninterrupted():  # the stop and the outputs are not cut short by a signal
-                # The loop is over: what remains (the recorder's last writes, the merge) is no
-                # longer real-time work.
-                scheduling.restore()
-                wall = time.perf_counter() - started
-                self.session.close()
-                self.report = self._report(wall, scheduling)
-                write_figures(self.out.file(CONTROLLER_SUMMARY), self.report.as_dict())
-                if self.options.run_summary:
-                    self._write_run_summary(self.report)
+                self._finish(time.perf_counter() - started, scheduling)
         if self.interrupted == "SIGTERM":
             raise Terminated(self.interrupted)
         if self.interrupted:
             raise KeyboardInterrupt(self.interrupted)
+        assert self.report is not None
         return self.report
 
-    def _loop(self) -> None:
-        """The paced loop, and the stop that what ended it calls for."""
-        scenario = self.scenario
-        try:
-            paced_loop(scenario.period, self.start, self._step, self.timing, COLLECT_EVERY,
-                       idle=self._idle)  # fmt: skip
-            if self.recorder_death is not None:
-                self._stop_for(f"{self.recorder_death.cause} at t={self.t:.2f} s", announce=False)
-        except KeyboardInterrupt as exc:
-            self.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-            self._stop_for(f"interrupted by {self.interrupted}")
-        except BaseException as exc:
-            self._stop_for(f"error: {exc}", announce=False)  # the caller reports the error
-            raise
+    def _finish(self, wall: float, scheduling: RealtimeScheduling) -> None:
+        """The loop is over (after ``wall`` [s]): what remains (the recorder's last writes, the
+        outputs) is no longer real-time work; the report is made and written."""
+        scheduling.restore()
+        self.session.close()
+        self.report = self._report(wall, scheduling)
+        write_figures(self.out.file(CONTROLLER_SUMMARY), self.report.as_dict())
+        if self.options.run_summary:
+            self._write_run_summary(self.report)
 
     def _idle(self, deadline: float) -> None:
         serve_channels_until(self.channels, deadline)

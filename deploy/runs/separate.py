@@ -356,8 +356,22 @@ class RealtimeRun:
         """Both nodes to the run's end; returns the run's summary."""
         drives = self._start_drives()
         started = time.perf_counter()
+        options = self.options
         try:
-            self._control(drives)
+            channel = drives.announced(options.link.announced)
+            self.controller = RealtimeController(
+                self.scenario,
+                self.out,
+                ControllerOptions(
+                    options.link.interface, channel, self.start_at, options.operator_port,
+                    announce=options.announce, recording=False, ros=options.ros,
+                ),
+            )  # fmt: skip
+            self.controller.run()
+        except KeyboardInterrupt as exc:
+            self.interrupted = exc  # the controller stopped the robot: merge what was recorded
+        except Exception as exc:
+            self.failure = exc  # the drives' process may have died: that is what the run reports
         finally:
             with uninterrupted():
                 self.session.close()  # the drives' process is ended: the run is over
@@ -377,25 +391,6 @@ class RealtimeRun:
         arguments += ["--ros"] if options.ros else []
         drives = DrivesProcess.start(self.scenario, arguments, stdout=subprocess.PIPE, text=True)
         return self.session.acquire(drives, DrivesProcess.end)
-
-    def _control(self, drives: DrivesProcess) -> None:
-        """The controller's run on the drives' bus; what ended it early is kept."""
-        options = self.options
-        try:
-            channel = drives.announced(options.link.announced)
-            self.controller = RealtimeController(
-                self.scenario,
-                self.out,
-                ControllerOptions(
-                    options.link.interface, channel, self.start_at, options.operator_port,
-                    announce=options.announce, recording=False, ros=options.ros,
-                ),
-            )  # fmt: skip
-            self.controller.run()
-        except KeyboardInterrupt as exc:
-            self.interrupted = exc  # the controller stopped the robot: merge what was recorded
-        except Exception as exc:
-            self.failure = exc  # the drives' process may have died: that is what the run reports
 
     def _summary(self, started: float, drives: DrivesProcess) -> RunSummary:
         """The merged outputs, or summary.json of a run that ended in its start-up; what ended
