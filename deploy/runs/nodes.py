@@ -397,6 +397,10 @@ class RealtimeDrives:
         # again, so the simulated time lags the wall clock (measured) instead of each call
         # catching up on a longer span than the last, answering ever later.
         self.catch_up = max(1, math.ceil(CATCH_UP / self.node.dt))
+        # plant.csv: whole rows only, and a full disk never raised into the drives' loop (they
+        # go on).
+        self.plant_file = WholeLineFile(out.file(PLANT_TRACE)) if out else None
+        self.plant = csv.writer(self.plant_file, lineterminator="\n") if self.plant_file else None
 
     def _open_bus(self) -> NodeBus:
         """The drives' end of the bus: hosted here (``serve``) or joined."""
@@ -420,9 +424,6 @@ class RealtimeDrives:
         """Serve until the end; then plant.csv closed and firmware.json written."""
         out = self.out
         start = time.monotonic() if self.options.start_at is None else self.options.start_at
-        # Whole rows only, and a full disk never raised into the drives' loop (they go on).
-        self.plant_file = WholeLineFile(out.file(PLANT_TRACE)) if out else None
-        self.plant = csv.writer(self.plant_file, lineterminator="\n") if self.plant_file else None
         if self.plant:
             self.plant.writerow(("t_node", *PLANT_COLUMNS))
         try:
@@ -449,7 +450,7 @@ class RealtimeDrives:
         plant, ticks = self.plant, node.ticks
         if plant is not None and ticks % self.sample_every < max(1, round(self.tick / node.dt)):
             plant.writerow((repr(t), *map(repr, node.plant_row())))
-            if node.ticks % PLANT_FLUSH == 0:
+            if ticks % PLANT_FLUSH == 0:
                 self.plant_file.flush()  # type: ignore[union-attr]
         duration = self.options.duration
         return duration is None or t < duration
