@@ -34,17 +34,15 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory
-    from deploy.runs.nodes import run_controller
+    from deploy.runs.nodes import ControllerOptions, RealtimeController
 
     scenario = common.ros_scenario(args, common.scenario(args))
     common.check_operator_port(scenario, args.operator_port)
     out = RunDirectory(args.out)
     out.begin()
-    summary = run_controller(
-        scenario,
+    options = ControllerOptions(
         args.interface or scenario.bus.interface,
         args.channel or scenario.bus.channel,
-        out,
         args.start_at,
         args.operator_port,
         announce=common.announce,
@@ -55,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
         figures=not args.lean,
         ros=args.ros,
     )
+    summary = RealtimeController(scenario, out, options).run().as_dict()
     return _report(summary, str(out.path), part_of_run=args.part_of_run)
 
 

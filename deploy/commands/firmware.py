@@ -44,7 +44,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from deploy.record.outputs import RunDirectory, make_directory
-    from deploy.runs.nodes import run_firmware
+    from deploy.runs.nodes import DrivesOptions, RealtimeDrives
 
     scenario = config.load(args.config)
     address = _bus_options(args)  # refused before the output directory is made
@@ -63,17 +63,16 @@ def run(args: argparse.Namespace) -> int:
         def serve(url: str) -> None:
             print(f"{'datagram bus' if args.serve_datagram else 'bus server'} on {url}", flush=True)
 
-    run_firmware(
-        scenario,
+    options = DrivesOptions(
         args.interface or scenario.bus.interface,
         args.channel or scenario.bus.channel,
-        out,
         args.start_at,
         not args.no_noise,
         args.duration,
         serve=serve,
         datagram=args.serve_datagram,
     )
+    RealtimeDrives(scenario, out, options).run()
     return 0
 
 

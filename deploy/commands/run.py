@@ -71,32 +71,25 @@ def _separate(
 ) -> dict[str, Any]:
     """A run whose drives are another process's or paced by the wall clock: its summary."""
     if args.processes:
-        from deploy.runs.separate import run_processes
+        from deploy.runs.separate import ProcessesOptions, run_processes
 
-        return run_processes(
-            scenario,
-            Path(args.config),
-            out,
-            noise=not args.no_noise,
-            duration=args.duration,
-            ros=args.ros,
-        )
+        return run_processes(scenario, out, ProcessesOptions(noise=not args.no_noise, ros=args.ros))
+    from deploy.runs.separate import RealtimeOptions
+
     if args.realtime:
         from deploy.runs.separate import run_realtime
 
-        return run_realtime(
-            scenario,
-            Path(args.config),
-            out,
+        options = RealtimeOptions(
             noise=not args.no_noise,
             operator_port=args.operator_port,
             announce=common.announce,
             ros=args.ros,
         )
+        return run_realtime(scenario, out, options)
     from deploy.runs.slcan import run_slcan
 
     port = 0 if args.operator_port is None else args.operator_port
-    return run_slcan(scenario, Path(args.config), out, not args.no_noise, port, ros=args.ros)
+    return run_slcan(scenario, out, RealtimeOptions(not args.no_noise, port, ros=args.ros))
 
 
 def _lockstep(

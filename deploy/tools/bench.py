@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from controller.form import ModelForm
 from controller.generic import compile_system
@@ -137,13 +136,14 @@ def _at_rate(
 ) -> config.Scenario:
     """The scenario at another control rate, encoders as fast as the loop (at most 1 kHz);
     ``priority``: the SCHED_FIFO priority of its real-time runs."""
-    data = config.shortened(scenario, duration, longer=True).model_dump(mode="python")
-    data["controller"]["realtime_priority"] = priority
-    data["controller"]["rate_hz"] = rate
-    data["drive"]["encoder_period"] = max(1.0 / rate, 0.001)
-    data["drive"]["physics_step"] = min(scenario.drive.physics_step, 1.0 / rate)
-    data["operator"]["enabled"] = False
-    return config.Scenario.model_validate(data)
+    changes = {
+        "controller.realtime_priority": priority,
+        "controller.rate_hz": rate,
+        "drive.encoder_period": max(1.0 / rate, 0.001),
+        "drive.physics_step": min(scenario.drive.physics_step, 1.0 / rate),
+        "operator.enabled": False,
+    }
+    return config.override(config.shortened(scenario, duration, longer=True), changes, "bench")
 
 
 def bench_lockstep(
@@ -163,9 +163,7 @@ def bench_lockstep(
 
 def with_plant(scenario: config.Scenario, model: str) -> config.Scenario:
     """``scenario`` on the plant ``model`` (dynamic or kinematic)."""
-    data = scenario.model_dump(mode="json")
-    data["plant"]["model"] = model
-    return config.validate(data, "bench")
+    return config.override(scenario, {"plant.model": model}, "bench")
 
 
 def bench_plant_step(scenario: config.Scenario, steps: int) -> dict[str, Any]:
@@ -232,19 +230,17 @@ def realtime_run(
     stress: Callable[[str], object] | None = None,
     exclude: Callable[[], set[int]] = set,
 ) -> dict[str, Any]:
-    """One --realtime run of ``scenario`` (its file written into ``out``), as the CLI runs it.
+    """One --realtime run of ``scenario`` (in ``out``/run), as the CLI runs it.
 
     ``stress(operator_url)``: started once the operator channel is announced (the stress bench).
     The summary gains ``cpu``: each process's CPU time per period over the run's steady part
     (:func:`cpu_figures`); ``exclude()``: this process's children that are not the run's.
     """
     from deploy.record.outputs import RunDirectory
-    from deploy.runs.separate import STARTUP_GRACE, run_realtime
+    from deploy.runs.separate import STARTUP_GRACE, RealtimeOptions, run_realtime
     from deploy.tools.cpu import CpuWindow, in_function
 
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "scenario.yaml"
-    path.write_text(yaml.safe_dump(scenario.model_dump(mode="json")), encoding="utf-8")
     directory = RunDirectory(out / "run")
     directory.begin()
 
@@ -262,7 +258,7 @@ def realtime_run(
     )
     try:
         summary = run_realtime(
-            scenario, path, directory, noise=False, operator_port=0, announce=announce
+            scenario, directory, RealtimeOptions(noise=False, operator_port=0, announce=announce)
         )
     finally:
         window.stop()
@@ -331,12 +327,9 @@ def bench_stress(
 
     def run(rate: float, stressors: stress.Stressors) -> dict[str, Any]:
         at_rate = _at_rate(scenario, rate, duration, priority)
-        data = at_rate.model_dump(mode="python")
-        data["operator"]["enabled"] = True
+        served = config.override(at_rate, {"operator.enabled": True}, "bench")
         with tempfile.TemporaryDirectory(prefix="mecanum-stress-") as tmp:
-            return realtime_run(
-                config.Scenario.model_validate(data), Path(tmp), stressors.flood, stressors.pids
-            )
+            return realtime_run(served, Path(tmp), stressors.flood, stressors.pids)
 
     results = stress.bench_stress(run, [100.0, 500.0], duration, priority)
     results["duration"] = duration
@@ -478,9 +471,8 @@ def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, A
     from deploy.tools.sweep import connect, run_plan
     from mecanum import sweep
 
-    base = scenario.model_dump(mode="json")
-    if base.get("noise") is None:
-        base["noise"] = {"q": 0.0, "k": 1.0}
+    noisy = {"noise": {"q": 0.0, "k": 1.0}} if scenario.noise is None else {}
+    base = config.override(scenario, noisy, "bench").model_dump(mode="json")
     seeds = {"noise.seed": {"range": [1, runs + 1]}}
     spec = sweep.Sweep.model_validate({"scenario": "bench", "runner": "simulate", "vary": seeds})
     plan = sweep.plan(spec, Path("bench.yaml"), base, "bench")
@@ -524,6 +516,19 @@ def bench_sweep(scenario: config.Scenario, quick: bool) -> dict[str, Any]:
 
 
 def format_table(results: dict[str, Any]) -> str:
+    """The bench's results as the text table it prints."""
+    lines = [
+        *_step_lines(results), *_realtime_lines(results), *_bus_lines(results),
+        *_sweep_lines(results["sweep"]),
+    ]  # fmt: skip
+    m0, m1 = results["machine_before"], results["machine_after"]
+    load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
+    lines.append(f"machine: {m0['cpus']} CPUs, {load}")
+    return "\n".join(lines)
+
+
+def _step_lines(results: dict[str, Any]) -> list[str]:
+    """The control step's, the node period's and the plant step's times; lockstep's speed."""
     step = results["control_step_us"]
     closed, generic, plain = (
         step[k]["median"] for k in ("closed_form", "generic", "reference_numpy")
@@ -553,7 +558,12 @@ def format_table(results: dict[str, Any]) -> str:
         lines.append(f"lockstep_realtime_factor ({model})")
         for rate, v in results[key].items():
             lines.append(f"  {rate:>6} Hz  {v['realtime_factor']:7.1f}x")
-    lines.append("realtime (lateness ms: p50 p99 max, deadline misses; the host's floor's)")
+    return lines
+
+
+def _realtime_lines(results: dict[str, Any]) -> list[str]:
+    """The real-time runs' lateness and deadline misses beside the host's floor; their CPU."""
+    lines = ["realtime (lateness ms: p50 p99 max, deadline misses; the host's floor's)"]
     nan = {"p50": math.nan, "p99": math.nan, "max": math.nan}
     for rate, v in results["realtime"].items():
         if rate == "work_us":
@@ -567,9 +577,13 @@ def format_table(results: dict[str, Any]) -> str:
             f"{f['p50']:.3f} {f['p99']:.3f} {f['max']:.3f}, misses "
             f"{floor.get('deadline_misses', '-')}"
         )
-    lines += format_cpu(results["realtime"])
+    return lines + format_cpu(results["realtime"])
+
+
+def _bus_lines(results: dict[str, Any]) -> list[str]:
+    """The bus load at each rate and bit rate; the SLCAN adapter's throughput."""
     bus = results["bus_load"]
-    lines.append("bus_load (8 frames per period + heartbeats, worst-case stuffing)")
+    lines = ["bus_load (8 frames per period + heartbeats, worst-case stuffing)"]
     for key in ("1000k", "500k"):
         fractions = "  ".join(
             f"{rate} Hz {100 * f:5.1f} %" for rate, f in bus[key].items() if rate != "max_rate_hz"
@@ -584,8 +598,12 @@ def format_table(results: dict[str, Any]) -> str:
             f"  node period {period['median']:7.1f} us median, {period['p99']:7.1f} p99 "
             f"(virtual bus {period['virtual_median']:.1f})",
         ]
-    campaign = results["sweep"]
-    lines.append("sweep (offline runs over seeds; overhead: Dask's cost per run)")
+    return lines
+
+
+def _sweep_lines(campaign: dict[str, Any]) -> list[str]:
+    """The offline campaigns on one and two workers."""
+    lines = ["sweep (offline runs over seeds; overhead: Dask's cost per run)"]
     for name in ("one_worker", "two_workers"):
         c = campaign[name]
         if c is not None:
@@ -597,7 +615,4 @@ def format_table(results: dict[str, Any]) -> str:
             )
     if campaign["speedup"] is not None:
         lines.append(f"  2 workers / 1: {campaign['speedup']:.2f}x")
-    m0, m1 = results["machine_before"], results["machine_after"]
-    load = f"load {m0['loadavg_1m']:.2f} before, {m1['loadavg_1m']:.2f} after"
-    lines.append(f"machine: {m0['cpus']} CPUs, {load}")
-    return "\n".join(lines)
+    return lines
