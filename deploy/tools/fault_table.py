@@ -90,15 +90,14 @@ def fault_table(
     if cases is None:
         cases = {**FAULT_CASES, **simulated_cases(scenario)}
     for name, faults in cases.items():
-        data = scenario.model_dump(mode="python")
-        data["faults"] = {"seed": seed, **faults}
-        reboot = data["faults"].get("reboot")
+        injected: dict[str, Any] = {"seed": seed, **faults}
+        reboot: Any = injected.get("reboot")
         if reboot is not None:
-            data["faults"]["reboot"] = {**reboot, "node": scenario.robot.node_ids[reboot["node"]]}
-        data["operator"]["enabled"] = False
-        summary = InProcessRun(
-            config.Scenario.model_validate(data), None, noise=False, operator=False
-        ).run()
+            injected["reboot"] = {**reboot, "node": scenario.robot.node_ids[reboot["node"]]}
+        case = config.override(
+            scenario, {"faults": injected, "operator.enabled": False}, f"fault case {name}"
+        )
+        summary = InProcessRun(case, None, noise=False, operator=False).run()
         figures = summary.get("faults", {})
         rows.append(
             {
