@@ -28,10 +28,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.drive_bank import DriveBank
-from controller.limits import RobotLimits
-from mecanum.kinematics import forward, inverse
-from mecanum.protocol import AxisError, AxisState, Command, error_names
+from mecanum_hil.controller.drive_bank import DriveBank
+from mecanum_hil.controller.limits import RobotLimits
+from mecanum_hil.mecanum.kinematics import forward, inverse
+from mecanum_hil.mecanum.protocol import AxisError, AxisState, Command, error_names
 
 WATCHDOG = int(AxisError.WATCHDOG_TIMER_EXPIRED)
 REARM_RESEND = 0.1

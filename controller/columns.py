@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.kinematics import WHEELS
 
 CONTROL_COLUMNS: tuple[str, ...] = (
     "t", "sigma_requested", "sigma", "x_d", "y_d", "theta_d", "theta_ref",

@@ -28,9 +28,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.limits import SIGNS, RobotLimits
-from controller.witness import reversed_wheel
-from mecanum.kinematics import Geometry, forward
+from mecanum_hil.controller.limits import SIGNS, RobotLimits
+from mecanum_hil.controller.witness import reversed_wheel
+from mecanum_hil.mecanum.kinematics import Geometry, forward
 
 TURN_LIMIT = 0.02
 """[rad]"""

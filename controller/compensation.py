@@ -28,8 +28,8 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 
-from controller.drive_model import DriveModel, DriveParams, ramp_follower
-from mecanum.kinematics import Geometry, forward
+from mecanum_hil.controller.drive_model import DriveModel, DriveParams, ramp_follower
+from mecanum_hil.mecanum.kinematics import Geometry, forward
 
 Quad = tuple[float, float, float, float]
 HISTORY = 64

@@ -18,15 +18,15 @@ from dataclasses import dataclass, field
 
 import can
 
-from controller.encoder_check import EncoderCheck
-from controller.energy_meter import EnergyMeter
-from controller.witness import ImuView
-from mecanum import config, endpoints
-from mecanum.endpoints import OPCODE_READ, EndpointTable, Version
-from mecanum.errors import BusError, ProtocolError, SafetyError
-from mecanum.imu import ImuCodec
-from mecanum.kinematics import WHEELS, Wheel
-from mecanum.protocol import (
+from mecanum_hil.controller.encoder_check import EncoderCheck
+from mecanum_hil.controller.energy_meter import EnergyMeter
+from mecanum_hil.controller.witness import ImuView
+from mecanum_hil.mecanum import config, endpoints
+from mecanum_hil.mecanum.endpoints import OPCODE_READ, EndpointTable, Version
+from mecanum_hil.mecanum.errors import BusError, ProtocolError, SafetyError
+from mecanum_hil.mecanum.imu import ImuCodec
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.protocol import (
     AxisState,
     Codec,
     Command,
@@ -35,7 +35,7 @@ from mecanum.protocol import (
     WheelScaling,
     node_filters,
 )
-from mecanum.reception import pending_frames
+from mecanum_hil.mecanum.reception import pending_frames
 
 log = logging.getLogger(__name__)
 

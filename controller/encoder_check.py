@@ -28,7 +28,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 log = logging.getLogger(__name__)
 

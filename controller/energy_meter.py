@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Protocol
 
-from mecanum.protocol import Command
+from mecanum_hil.mecanum.protocol import Command
 
 _POWERS = Command.GET_POWERS
 

@@ -15,11 +15,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.limits import RobotLimits
-from controller.trajectories import Reference, SigmaSchedule
-from mecanum import config
-from mecanum.errors import ConfigError
-from mecanum.kinematics import inverse
+from mecanum_hil.controller.limits import RobotLimits
+from mecanum_hil.controller.trajectories import Reference, SigmaSchedule
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
+from mecanum_hil.mecanum.kinematics import inverse
 
 STEP = 0.01
 """[s]"""

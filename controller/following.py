@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 QUIET = 2.0
 """How long no limit may act, the join over, for the join to have ended [s]."""

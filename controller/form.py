@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from mecanum.errors import InvalidSigmaError
+from mecanum_hil.mecanum.errors import InvalidSigmaError
 
 SINGULAR_DET = 1e-9
 """|det A_sigma| below which a decoupling matrix is treated as singular."""

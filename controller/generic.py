@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from controller.form import SINGULAR_DET, check_sigma
-from mecanum.errors import ModelError, SingularityError
+from mecanum_hil.controller.form import SINGULAR_DET, check_sigma
+from mecanum_hil.mecanum.errors import ModelError, SingularityError
 
 _SYMBOLIC_INVERSE_MAX_INPUTS = 4
 

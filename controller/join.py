@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.limits import RobotLimits
-from controller.trajectories import Desired, Sample
-from mecanum import config
-from mecanum.kinematics import wrap_angle
+from mecanum_hil.controller.limits import RobotLimits
+from mecanum_hil.controller.trajectories import Desired, Sample
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import wrap_angle
 
 PEAK_VELOCITY = 1.875
 """max |H0'| on [0, 1]."""

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.form import ModelForm, check_sigma
-from mecanum.errors import ConfigError
-from mecanum.kinematics import wrap_angle
+from mecanum_hil.controller.form import ModelForm, check_sigma
+from mecanum_hil.mecanum.errors import ConfigError
+from mecanum_hil.mecanum.kinematics import wrap_angle
 
 ComponentGains = tuple[float, ...]
 """(L^1, ..., L^r) of one output component: L^i weighs the error's (i-1)-th derivative."""

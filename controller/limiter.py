@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 
-from controller.limits import SIGNS, RobotLimits
+from mecanum_hil.controller.limits import SIGNS, RobotLimits
 
 Input = tuple[float, float, float]
 Row = tuple[float, float, float, float, float]

@@ -25,10 +25,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mecanum import config
-from mecanum.kinematics import WHEELS, Geometry
-from mecanum.loads import static_loads
-from mecanum.protocol import WheelScaling
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, Geometry
+from mecanum_hil.mecanum.loads import static_loads
+from mecanum_hil.mecanum.protocol import WheelScaling
 
 RAMP_SHARE = 0.8
 """The share of the drives' ramp a period's command may change by (the rest is the lag's)."""

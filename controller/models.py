@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controller.form import SINGULAR_DET, check_sigma
-from mecanum.errors import SingularityError
+from mecanum_hil.controller.form import SINGULAR_DET, check_sigma
+from mecanum_hil.mecanum.errors import SingularityError
 
 if TYPE_CHECKING:
     import sympy as sp
 
-    from controller.generic import SymbolicSystem
+    from mecanum_hil.controller.generic import SymbolicSystem
 
 STATE_NAMES = ("x", "y", "theta", "v1", "v2")
 INPUT_NAMES = ("u1", "u2", "u3")
@@ -101,7 +101,7 @@ def mecanum_symbolic(drag: bool = False) -> SymbolicSystem:
     # sympy only where a model is derived: the controller's start-up does not pay for it.
     import sympy as sp
 
-    from controller.generic import SymbolicSystem
+    from mecanum_hil.controller.generic import SymbolicSystem
 
     px, py, theta, v1, v2 = sp.symbols("x y theta v1 v2", real=True)
     u1, u2, u3 = sp.symbols("u1 u2 u3", real=True)

@@ -23,11 +23,11 @@ import math
 from collections import deque
 from collections.abc import Sequence
 
-from controller.drive_bank import DriveBank, state_name
-from mecanum import config
-from mecanum.kinematics import WHEELS, forward, inverse
-from mecanum.noise import stationary_std
-from mecanum.protocol import AxisState, error_names
+from mecanum_hil.controller.drive_bank import DriveBank, state_name
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, forward, inverse
+from mecanum_hil.mecanum.noise import stationary_std
+from mecanum_hil.mecanum.protocol import AxisState, error_names
 
 NOISE_SIGMAS = 5.0
 """How many of the noise's standard deviations bound its size [-]: each component of n is a

@@ -14,9 +14,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from controller.trajectories import Sample
-from mecanum.errors import SingularityError
-from mecanum.kinematics import wrap_angle
+from mecanum_hil.controller.trajectories import Sample
+from mecanum_hil.mecanum.errors import SingularityError
+from mecanum_hil.mecanum.kinematics import wrap_angle
 
 
 class NaiveSwitching:

@@ -25,30 +25,36 @@ from typing import Any
 
 import can
 
-from controller.columns import CONTROL_COLUMNS
-from controller.commissioning import Commissioning
-from controller.compensation import Compensation, held_input_state, predicted_pose
-from controller.drive_bank import Counters, DriveBank, DriveView, state_name
-from controller.drive_model import DriveParams
-from controller.following import LIMITED, Following
-from controller.form import ModelForm, check_sigma
-from controller.join import Join, plan
-from controller.limiter import DemandLimiter
-from controller.limits import RobotLimits, wheel_ramps
-from controller.monitor import SlipWatch, WheelWatch, fault
-from controller.odometry import Odometry
-from controller.setup import build_law, build_supervisor
-from controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
-from controller.startup import Phase, Startup
-from controller.supervisor import ModeController
-from controller.torque_check import STALE as STALE_TORQUE
-from controller.torque_check import TorqueCheck
-from controller.trajectories import Desired, Reference, Replacement, Sample, SigmaSchedule
-from controller.witness import Witness
-from mecanum import config
-from mecanum.errors import SafetyError, SingularityError, StartupError
-from mecanum.kinematics import WHEELS, body_to_world, forward, inverse
-from mecanum.protocol import Codec, Command, WheelScaling
+from mecanum_hil.controller.columns import CONTROL_COLUMNS
+from mecanum_hil.controller.commissioning import Commissioning
+from mecanum_hil.controller.compensation import Compensation, held_input_state, predicted_pose
+from mecanum_hil.controller.drive_bank import Counters, DriveBank, DriveView, state_name
+from mecanum_hil.controller.drive_model import DriveParams
+from mecanum_hil.controller.following import LIMITED, Following
+from mecanum_hil.controller.form import ModelForm, check_sigma
+from mecanum_hil.controller.join import Join, plan
+from mecanum_hil.controller.limiter import DemandLimiter
+from mecanum_hil.controller.limits import RobotLimits, wheel_ramps
+from mecanum_hil.controller.monitor import SlipWatch, WheelWatch, fault
+from mecanum_hil.controller.odometry import Odometry
+from mecanum_hil.controller.setup import build_law, build_supervisor
+from mecanum_hil.controller.shutdown import COMPLETED, SHUTDOWN_KEYS, Shutdown
+from mecanum_hil.controller.startup import Phase, Startup
+from mecanum_hil.controller.supervisor import ModeController
+from mecanum_hil.controller.torque_check import STALE as STALE_TORQUE
+from mecanum_hil.controller.torque_check import TorqueCheck
+from mecanum_hil.controller.trajectories import (
+    Desired,
+    Reference,
+    Replacement,
+    Sample,
+    SigmaSchedule,
+)
+from mecanum_hil.controller.witness import Witness
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import SafetyError, SingularityError, StartupError
+from mecanum_hil.mecanum.kinematics import WHEELS, body_to_world, forward, inverse
+from mecanum_hil.mecanum.protocol import Codec, Command, WheelScaling
 
 __all__ = [
     "COMPLETED", "RECORD_COLUMNS", "SHUTDOWN_KEYS", "ControllerNode", "Counters", "DriveView",

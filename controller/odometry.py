@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from mecanum.kinematics import Geometry, advance_pose, forward
+from mecanum_hil.mecanum.kinematics import Geometry, advance_pose, forward
 
 
 class Odometry:

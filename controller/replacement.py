@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from controller.trajectories import Desired, Sample
-from mecanum.errors import ConfigError
+from mecanum_hil.controller.trajectories import Desired, Sample
+from mecanum_hil.mecanum.errors import ConfigError
 
 MAX_POSES = 10_000
 """The most poses a path may have."""

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from controller.form import ModelForm
-from controller.law import OutputGains, UnifiedLaw
-from controller.limits import RobotLimits
-from controller.models import MecanumModel
-from controller.supervisor import ModeSupervisor
-from controller.trajectories import Reference
-from mecanum import config
+from mecanum_hil.controller.form import ModelForm
+from mecanum_hil.controller.law import OutputGains, UnifiedLaw
+from mecanum_hil.controller.limits import RobotLimits
+from mecanum_hil.controller.models import MecanumModel
+from mecanum_hil.controller.supervisor import ModeSupervisor
+from mecanum_hil.controller.trajectories import Reference
+from mecanum_hil.mecanum import config
 
 GATE_STEP = 0.05
 """The step the reference's top speed is looked for at [s]."""

@@ -19,10 +19,10 @@ import logging
 import math
 from typing import Any
 
-from controller.brake import Brake, BrakePlan, moving, plan
-from controller.drive_bank import DriveBank
-from mecanum.kinematics import forward
-from mecanum.protocol import AxisState
+from mecanum_hil.controller.brake import Brake, BrakePlan, moving, plan
+from mecanum_hil.controller.drive_bank import DriveBank
+from mecanum_hil.mecanum.kinematics import forward
+from mecanum_hil.mecanum.protocol import AxisState
 
 log = logging.getLogger(__name__)
 

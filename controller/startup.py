@@ -20,15 +20,15 @@ from __future__ import annotations
 import logging
 from enum import Enum
 
-from controller.drive_bank import (
+from mecanum_hil.controller.drive_bank import (
     DriveBank,
     DriveView,
     endpoint_table,
     interface_name,
     state_name,
 )
-from mecanum.errors import StartupError
-from mecanum.protocol import AxisError, AxisState, Command, error_names
+from mecanum_hil.mecanum.errors import StartupError
+from mecanum_hil.mecanum.protocol import AxisError, AxisState, Command, error_names
 
 log = logging.getLogger(__name__)
 

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
-from controller.form import check_sigma
-from controller.trajectories import Sample
-from mecanum import config
-from mecanum.errors import SingularityError
-from mecanum.kinematics import Geometry, inverse
+from mecanum_hil.controller.form import check_sigma
+from mecanum_hil.controller.trajectories import Sample
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import SingularityError
+from mecanum_hil.mecanum.kinematics import Geometry, inverse
 
 MODE_NAMES = {0: "energy-saving", 1: "dexterous"}
 

@@ -49,9 +49,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from controller.limits import SIGNS, RobotLimits
-from mecanum import config
-from mecanum.kinematics import WHEELS, forward
+from mecanum_hil.controller.limits import SIGNS, RobotLimits
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, forward
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 
 @dataclass(slots=True)

@@ -37,9 +37,9 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from mecanum import config
-from mecanum.imu import ImuSample
-from mecanum.kinematics import WHEELS, Geometry, forward
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.imu import ImuSample
+from mecanum_hil.mecanum.kinematics import WHEELS, Geometry, forward
 
 Speeds = tuple[float, float, float, float]
 """Wheel speeds (FL, FR, RR, RL) [rad/s]."""

@@ -12,10 +12,10 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from deploy.commands import COMMANDS, DRIVING
-from deploy.commands.common import resolve_builtins
-from mecanum import __version__
-from mecanum.errors import (
+from mecanum_hil.deploy.commands import COMMANDS, DRIVING
+from mecanum_hil.deploy.commands.common import resolve_builtins
+from mecanum_hil.mecanum import __version__
+from mecanum_hil.mecanum.errors import (
     ERROR_EXIT_STATUS,
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
@@ -38,12 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from deploy.lifetime import adopt_child_role
-    from deploy.pacing import Terminated, signal_name, terminate_as_interrupt
+    from mecanum_hil.deploy.lifetime import adopt_child_role
+    from mecanum_hil.deploy.pacing import Terminated, signal_name, terminate_as_interrupt
 
     child = adopt_child_role()  # in a process a run started: it dies with the run
     if child:
-        from deploy.record.outputs import quiet_output_failures
+        from mecanum_hil.deploy.record.outputs import quiet_output_failures
 
         quiet_output_failures()  # the run says what could not be written, once
     args = build_parser().parse_args(argv)
@@ -81,7 +81,7 @@ def _debug_logging() -> None:
 
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
-    for name in ("mecanum", "controller", "firmware_sim", "deploy"):
+    for name in ("mecanum_hil",):
         logger = logging.getLogger(name)
         logger.setLevel(logging.DEBUG)
         logger.addHandler(handler)

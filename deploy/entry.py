@@ -25,12 +25,12 @@ def _terminated(signum: int, frame: FrameType | None) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminated)
     try:
-        from deploy.cli import main as command
+        from mecanum_hil.deploy.cli import main as command
 
         return command(argv)
     except KeyboardInterrupt as exc:  # before the command's own handling took over
-        from deploy.lifetime import PARENT
-        from mecanum.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
+        from mecanum_hil.deploy.lifetime import PARENT
+        from mecanum_hil.mecanum.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
 
         terminated = type(exc).__name__ in ("_TerminatedEarly", "Terminated")
         if PARENT in os.environ:

@@ -27,9 +27,9 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 from urllib.parse import urlparse
 
-from controller.supervisor import MODE_NAMES
-from mecanum import config
-from mecanum.errors import ConfigError, MecanumHilError
+from mecanum_hil.controller.supervisor import MODE_NAMES
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError, MecanumHilError
 
 log = logging.getLogger(__name__)
 

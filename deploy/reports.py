@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from deploy.record.metrics import complete_run_summary
+from mecanum_hil.deploy.record.metrics import complete_run_summary
 
 
 @dataclass(frozen=True)

@@ -26,17 +26,17 @@ from typing import Any, NamedTuple, TypeVar
 import can
 import numpy as np
 
-from controller.node import SHUTDOWN_KEYS, ControllerNode
-from controller.supervisor import SwitchEvent
-from deploy.bus.buses import Tap, TappedBus, open_bus
-from deploy.bus.faults import wrap as wrap_faults
-from deploy.lifetime import signals_after
-from deploy.record.columns import HIL_COLUMNS
-from deploy.record.metrics import realtime_factor, summarize
-from deploy.record.outputs import FIGURE, RunDirectory, output_failed
-from deploy.reports import DriveReport, RunSummary
-from firmware_sim.node import FirmwareNode
-from mecanum import config
+from mecanum_hil.controller.node import SHUTDOWN_KEYS, ControllerNode
+from mecanum_hil.controller.supervisor import SwitchEvent
+from mecanum_hil.deploy.bus.buses import Tap, TappedBus, open_bus
+from mecanum_hil.deploy.bus.faults import wrap as wrap_faults
+from mecanum_hil.deploy.lifetime import signals_after
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.record.metrics import realtime_factor, summarize
+from mecanum_hil.deploy.record.outputs import FIGURE, RunDirectory, output_failed
+from mecanum_hil.deploy.reports import DriveReport, RunSummary
+from mecanum_hil.firmware_sim.node import FirmwareNode
+from mecanum_hil.mecanum import config
 
 T = TypeVar("T")
 log = logging.getLogger(__name__)
@@ -215,7 +215,11 @@ class RunSession:
         if out is None:
             return
         if trace.size and figures:
-            from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+            from mecanum_hil.deploy.record.figures import (
+                NOISE_FIGURE,
+                save_noise_figure,
+                save_paper_figure,
+            )
 
             try:
                 save_paper_figure(columns, trace, out.file(FIGURE), title)

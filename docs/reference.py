@@ -19,7 +19,7 @@ if str(ROOT) not in sys.path:  # run as a file: the repository's packages and do
     sys.path.insert(0, str(ROOT))
 
 from docs import readme  # noqa: E402
-from mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference  # noqa: E402
+from mecanum_hil.mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference  # noqa: E402
 
 BLOCKS = {"reference": SECTIONS, "sweep-reference": SWEEP_SECTIONS}
 

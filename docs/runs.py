@@ -48,11 +48,11 @@ class Outcome:
 
 def execute(job: Job, traces: bool = False) -> Outcome:
     """Run ``job`` to its end or its safe stop."""
-    from deploy.record.columns import HIL_COLUMNS, TRACE_COLUMNS
-    from deploy.record.metrics import summarize
-    from deploy.runs.lockstep import InProcessRun
-    from deploy.tools.simulate import integrate, simulate
-    from mecanum import config
+    from mecanum_hil.deploy.record.columns import HIL_COLUMNS, TRACE_COLUMNS
+    from mecanum_hil.deploy.record.metrics import summarize
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.tools.simulate import integrate, simulate
+    from mecanum_hil.mecanum import config
 
     scenario = config.validate(json.loads(job.scenario))
     if job.runner == "held-law":

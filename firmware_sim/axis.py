@@ -15,12 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_sim.control import Controller, Settings
-from firmware_sim.electrical import TWO_PI, MotorModel, Readings, Thermal, readings
-from firmware_sim.mechanics import TorqueLaw
-from firmware_sim.states import StateMachine
-from mecanum import config
-from mecanum.protocol import AxisError, AxisState, ControlMode, InputMode
+from mecanum_hil.firmware_sim.control import Controller, Settings
+from mecanum_hil.firmware_sim.electrical import TWO_PI, MotorModel, Readings, Thermal, readings
+from mecanum_hil.firmware_sim.mechanics import TorqueLaw
+from mecanum_hil.firmware_sim.states import StateMachine
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.protocol import AxisError, AxisState, ControlMode, InputMode
 
 _CLOSED_LOOP = AxisState.CLOSED_LOOP_CONTROL
 _FAST_INPUTS = frozenset({InputMode.PASSTHROUGH, InputMode.VEL_RAMP})

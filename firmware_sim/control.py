@@ -16,9 +16,9 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 
-from firmware_sim.trajectory import TrapezoidalMove
-from mecanum import config
-from mecanum.protocol import ControlMode, InputMode
+from mecanum_hil.firmware_sim.trajectory import TrapezoidalMove
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.protocol import ControlMode, InputMode
 
 SUPPORTED_CONTROL = frozenset(
     {ControlMode.TORQUE_CONTROL, ControlMode.VELOCITY_CONTROL, ControlMode.POSITION_CONTROL}

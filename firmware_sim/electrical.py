@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 TWO_PI = 2.0 * math.pi
 COULOMB_SMOOTHING = 0.5

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from firmware_sim.axis import Axis
-from mecanum import endpoints
-from mecanum.endpoints import FIRMWARE_0_6_10, OPCODE_READ, OPCODE_WRITE, Endpoint
-from mecanum.protocol import ControlMode, InputMode
+from mecanum_hil.firmware_sim.axis import Axis
+from mecanum_hil.mecanum import endpoints
+from mecanum_hil.mecanum.endpoints import FIRMWARE_0_6_10, OPCODE_READ, OPCODE_WRITE, Endpoint
+from mecanum_hil.mecanum.protocol import ControlMode, InputMode
 
 Getter = Callable[[Axis], float]
 Setter = Callable[[Axis, float], str | None]

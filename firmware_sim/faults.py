@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.loads import wheel_position
-from mecanum.protocol import AxisState
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.loads import wheel_position
+from mecanum_hil.mecanum.protocol import AxisState
 
 if TYPE_CHECKING:
-    from firmware_sim.mechanics.vehicle import Vehicle
+    from mecanum_hil.firmware_sim.mechanics.vehicle import Vehicle
 
 
 def simulated_robot(scenario: config.Scenario) -> config.Scenario:

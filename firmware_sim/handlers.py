@@ -14,10 +14,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from firmware_sim.axis import Axis
-from firmware_sim.control import Settings
-from firmware_sim.endpoints import apply_controller_mode
-from mecanum.protocol import AxisError, AxisState, Command, ControlMode, InputMode, RebootAction
+from mecanum_hil.firmware_sim.axis import Axis
+from mecanum_hil.firmware_sim.control import Settings
+from mecanum_hil.firmware_sim.endpoints import apply_controller_mode
+from mecanum_hil.mecanum.protocol import (
+    AxisError,
+    AxisState,
+    Command,
+    ControlMode,
+    InputMode,
+    RebootAction,
+)
 
 FIRMWARE_VERSION = (0, 6, 10, 0)
 """(major, minor, revision, unreleased) reported by Get_Version."""

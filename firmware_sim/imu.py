@@ -22,8 +22,8 @@ from collections.abc import Callable
 
 import can
 
-from mecanum import config
-from mecanum.imu import ImuCodec, ImuSample
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.imu import ImuCodec, ImuSample
 
 
 class SimulatedImu:

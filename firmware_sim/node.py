@@ -15,24 +15,31 @@ from collections import Counter
 
 import can
 
-from firmware_sim import mechanics
-from firmware_sim.axis import Axis, AxisParams
-from firmware_sim.endpoints import serve
-from firmware_sim.faults import (
+from mecanum_hil.firmware_sim import mechanics
+from mecanum_hil.firmware_sim.axis import Axis, AxisParams
+from mecanum_hil.firmware_sim.endpoints import serve
+from mecanum_hil.firmware_sim.faults import (
     HEARTBEAT_SIGNALS,
     EncoderFreeze,
     FloorAndPush,
     ForeignHeartbeats,
     simulated_robot,
 )
-from firmware_sim.handlers import COMMANDS, REPLIES, reboot_action
-from firmware_sim.imu import SimulatedImu
-from firmware_sim.mechanics.vehicle import Vehicle
-from mecanum import config
-from mecanum.errors import ProtocolError
-from mecanum.kinematics import WHEELS, Wheel
-from mecanum.noise import VelocityDisturbance, noise_process
-from mecanum.protocol import CMD_BITS, DRIVE_TO_HOST, Codec, Command, RebootAction, WheelScaling
+from mecanum_hil.firmware_sim.handlers import COMMANDS, REPLIES, reboot_action
+from mecanum_hil.firmware_sim.imu import SimulatedImu
+from mecanum_hil.firmware_sim.mechanics.vehicle import Vehicle
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.noise import VelocityDisturbance, noise_process
+from mecanum_hil.mecanum.protocol import (
+    CMD_BITS,
+    DRIVE_TO_HOST,
+    Codec,
+    Command,
+    RebootAction,
+    WheelScaling,
+)
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ a bad configuration) reports DISARMED. UNDEFINED is "no request" and changes not
 
 from __future__ import annotations
 
-from mecanum.protocol import AxisError, AxisState, ProcedureResult
+from mecanum_hil.mecanum.protocol import AxisError, AxisState, ProcedureResult
 
 CALIBRATIONS = frozenset(
     {

@@ -1,6 +1,6 @@
 """The files shipped with the package, by name: built-in scenarios and sweeps, and the DBC.
 
-They are the repository's config/ folder, installed as the package ``mecanum.shipped``. A
+They are the repository's config/ folder, installed as the package ``mecanum_hil.config``. A
 built-in's name is its file's stem: ``circle`` is circle.yaml, ``circle-seeds`` is
 sweeps/circle-seeds.yaml. A command given a path reads that file; a bare name (no folder, no
 suffix) that is no file reads the built-in.
@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from mecanum.errors import ConfigError, MecanumHilError
+from mecanum_hil.mecanum.errors import ConfigError, MecanumHilError
 
 Kind = Literal["scenario", "sweep"]
 SUFFIX = ".yaml"
@@ -44,14 +44,12 @@ class Builtin:
 
 
 def directory() -> Path:
-    """The folder of the shipped files: config/ in a source tree, mecanum/shipped/ installed."""
-    try:
-        root = resources.files("mecanum.shipped")
-    except ModuleNotFoundError:  # a source tree on sys.path, not installed
-        return Path(__file__).resolve().parent.parent / "config"
+    """The folder of the shipped files: the package ``mecanum_hil.config`` (config/ in the
+    repository)."""
+    root = resources.files("mecanum_hil.config")
     if not isinstance(root, Path):  # a zipped install: the runners need files they can name
         raise MecanumHilError(f"the shipped files are not on the file system ({root})")
-    return root
+    return root.resolve()  # in the repository: config/, not the package's link to it
 
 
 def dbc_path() -> Path:

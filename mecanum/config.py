@@ -26,8 +26,8 @@ from pydantic import (
     model_validator,
 )
 
-from mecanum.errors import ConfigError
-from mecanum.kinematics import WHEELS, Geometry, Wheel
+from mecanum_hil.mecanum.errors import ConfigError
+from mecanum_hil.mecanum.kinematics import WHEELS, Geometry, Wheel
 
 Real = Annotated[float, Strict(), AllowInfNan(False)]
 """A finite number; strings such as "1.0" are not coerced (a quoted number is a typo)."""

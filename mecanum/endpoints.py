@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from mecanum.errors import ConfigError
+from mecanum_hil.mecanum.errors import ConfigError
 
 OPCODE_READ = 0
 OPCODE_WRITE = 1

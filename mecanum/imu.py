@@ -15,8 +15,8 @@ from typing import NamedTuple, cast
 import can
 import cantools
 
-from mecanum import catalog
-from mecanum.errors import ProtocolError
+from mecanum_hil.mecanum import catalog
+from mecanum_hil.mecanum.errors import ProtocolError
 
 MESSAGE = "Imu_Motion"
 

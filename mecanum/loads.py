@@ -6,8 +6,8 @@ Body frame: x forward, y left, origin at the centre of the four wheels.
 
 from __future__ import annotations
 
-from mecanum import config
-from mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
 
 GRAVITY = 9.80665  # [m/s^2]
 

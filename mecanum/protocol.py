@@ -19,11 +19,11 @@ import can
 import cantools
 from cantools.database.errors import EncodeError
 
-from mecanum import catalog
-from mecanum.config import Robot
-from mecanum.errors import ProtocolError
-from mecanum.kinematics import WHEELS, Wheel
-from mecanum.layout import Layout
+from mecanum_hil.mecanum import catalog
+from mecanum_hil.mecanum.config import Robot
+from mecanum_hil.mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.layout import Layout
 
 DBC_PATH = catalog.dbc_path()
 NODE_BITS = 6

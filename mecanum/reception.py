@@ -8,8 +8,8 @@ from typing import Protocol
 
 import can
 
-from mecanum.errors import BusError, ProtocolError
-from mecanum.protocol import Codec, Frame
+from mecanum_hil.mecanum.errors import BusError, ProtocolError
+from mecanum_hil.mecanum.protocol import Codec, Frame
 
 
 class ReceiveTally(Protocol):

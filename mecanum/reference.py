@@ -7,7 +7,7 @@ from typing import Any, get_args, get_origin
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from mecanum import config, sweep
+from mecanum_hil.mecanum import config, sweep
 
 SECTIONS = (
     ("", config.Scenario),

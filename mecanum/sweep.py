@@ -19,9 +19,9 @@ from typing import Annotated, Any, Literal, get_args
 import numpy as np
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
-from mecanum import catalog, config
-from mecanum.config import Real, Section, StrictInt, _field
-from mecanum.errors import ConfigError
+from mecanum_hil.mecanum import catalog, config
+from mecanum_hil.mecanum.config import Real, Section, StrictInt, _field
+from mecanum_hil.mecanum.errors import ConfigError
 
 MAX_COMBINATIONS = 100_000
 """A larger grid is refused: it is almost always a typo in a range."""

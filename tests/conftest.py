@@ -122,9 +122,7 @@ def debug_logging() -> Iterator[None]:
     """For a test that runs ``main(["--debug", ...])`` in the suite's process: the stack's loggers
     as they were after it (the handler --debug adds writes to this test's captured stderr, which
     is closed in a later test: a 'Logging error' traceback there)."""
-    loggers = [
-        logging.getLogger(name) for name in ("mecanum", "controller", "firmware_sim", "deploy")
-    ]
+    loggers = [logging.getLogger(name) for name in ("mecanum_hil",)]
     saved = [(logger, logger.level, list(logger.handlers)) for logger in loggers]
     yield
     for logger, level, handlers in saved:

@@ -2,7 +2,7 @@
 
 import json
 
-from deploy.cli import main
+from mecanum_hil.deploy.cli import main
 
 
 def test_bench_quick_reports_every_figure(tmp_path, capsys):
@@ -72,7 +72,7 @@ def test_the_kernel_accounts_a_busy_child_and_its_threads():
     import sys
     import time
 
-    from deploy.tools.cpu import children, command_line, cpu_seconds, thread_seconds
+    from mecanum_hil.deploy.tools.cpu import children, command_line, cpu_seconds, thread_seconds
 
     # Our own interpreter with a fixed program: no shell, no outside input.
     child = subprocess.Popen([sys.executable, "-c", "while True: pass"])

@@ -4,10 +4,10 @@ import math
 
 import pytest
 
-from deploy.record.outputs import RunDirectory
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.protocol import AxisError
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.protocol import AxisError
 from tests.conftest import CONFIG
 from tests.wire import assert_stopped_on_the_wire
 

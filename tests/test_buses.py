@@ -10,8 +10,13 @@ import queue
 import can
 import pytest
 
-from deploy.bus.buses import FilteredVirtualBus, QueueWaitingBus, open_bus, unique_channel
-from mecanum.errors import BusError
+from mecanum_hil.deploy.bus.buses import (
+    FilteredVirtualBus,
+    QueueWaitingBus,
+    open_bus,
+    unique_channel,
+)
+from mecanum_hil.mecanum.errors import BusError
 
 
 class FullQueue(can.BusABC):  # type: ignore[misc]

@@ -2,7 +2,7 @@
 
 import can
 
-from deploy.bus.buslog import BusLog
+from mecanum_hil.deploy.bus.buslog import BusLog
 
 FRAMES = [
     # (timestamp, ID, extended, remote, rx, data)

@@ -5,8 +5,8 @@ import tomllib
 
 import pytest
 
-from deploy.cli import main
-from mecanum import __version__, catalog, config, protocol, sweep
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.mecanum import __version__, catalog, config, protocol, sweep
 from tests.conftest import CONFIG, ROOT
 
 

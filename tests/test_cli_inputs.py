@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from deploy.cli import main
-from mecanum import config
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.mecanum import config
 from tests.conftest import LOADED_MACHINE, scenario_data
 
 SHORT = {"duration": 4.0, "settle_time": 2.0, "sigma": {"initial": 0, "switches": [[1.0, 1]]}}
@@ -58,8 +58,8 @@ def test_an_output_path_that_cannot_be_made_is_one_line(capsys, scenario):
 
 
 def test_a_json_file_that_cannot_be_written_is_one_line(tmp_path, capsys):
-    from deploy.commands.common import write_json
-    from deploy.record.outputs import OutputError
+    from mecanum_hil.deploy.commands.common import write_json
+    from mecanum_hil.deploy.record.outputs import OutputError
 
     with pytest.raises(OutputError, match=r"nowhere/rows.json: not written: No such file"):
         write_json(str(tmp_path / "nowhere" / "rows.json"), [])
@@ -171,7 +171,7 @@ def test_a_run_shortened_by_duration_is_the_file_shortened_by_hand(tmp_path, sce
 
 
 def test_the_fault_table_runs_the_shortened_scenario(monkeypatch, capsys, scenario):
-    from deploy.tools import fault_table
+    from mecanum_hil.deploy.tools import fault_table
 
     given = []
     monkeypatch.setattr(fault_table, "fault_table", lambda s, seed: given.append(s) or [])
@@ -200,7 +200,7 @@ def test_a_processes_run_gives_its_controller_the_duration(tmp_path):
 
 def test_the_bench_shortens_its_runs_with_shortened():
     # The bench, the kill matrix and --duration: one rule, config.shortened.
-    from deploy.tools.bench import _at_rate
+    from mecanum_hil.deploy.tools.bench import _at_rate
 
     scenario = config.validate(scenario_data(**SHORT))
     at = _at_rate(scenario, 200.0, 2.0)
@@ -227,7 +227,7 @@ def _unknown_key(tmp_path: Path) -> tuple[str, str]:
 
 
 def _no_builtin(tmp_path: Path) -> tuple[str, str]:
-    from mecanum import catalog
+    from mecanum_hil.mecanum import catalog
 
     names = ", ".join(b.name for b in catalog.builtins("scenario"))
     return "circel", (
@@ -326,14 +326,15 @@ def test_a_bad_option_of_a_command_is_one_line_before_anything_is_made(
 def test_the_command_lists_each_subcommand_module_once_in_its_order():
     import argparse
 
-    from deploy import commands
-    from deploy.cli import build_parser
+    from mecanum_hil.deploy import commands
+    from mecanum_hil.deploy.cli import build_parser
 
     parser = build_parser()
     choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     assert list(choices.choices) == [
-        "simulate", "run", "controller", "firmware-sim", "operator", "compare", "faults", "false-alarms",
-        "energy", "identify", "bench", "sweep", "check", "schema", "list", "copy", "plot",
+        "simulate", "run", "controller", "firmware-sim", "operator", "compare", "faults",
+        "false-alarms", "energy", "identify", "bench", "sweep", "check", "schema", "list", "copy",
+        "plot",
     ]  # fmt: skip
     handlers = [choices.choices[name].get_default("handler") for name in choices.choices]
     assert handlers == [module.run for module in commands.COMMANDS]

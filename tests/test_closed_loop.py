@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controller.generic import compile_system
-from controller.models import mecanum_point, mecanum_symbolic
-from controller.trajectories import Reference
-from deploy.record.columns import TRACE_COLUMNS
-from deploy.tools.simulate import integrate
-from mecanum import config
-from mecanum.kinematics import wrap_angle
+from mecanum_hil.controller.generic import compile_system
+from mecanum_hil.controller.models import mecanum_point, mecanum_symbolic
+from mecanum_hil.controller.trajectories import Reference
+from mecanum_hil.deploy.record.columns import TRACE_COLUMNS
+from mecanum_hil.deploy.tools.simulate import integrate
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import wrap_angle
 from tests.conftest import scenario_data
 
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}

@@ -7,13 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.compensation import Compensation, predicted_pose
-from controller.drive_model import DriveModel, DriveParams, ramp_follower, respond
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.kinematics import Geometry
-from mecanum.noise import noise_process
+from mecanum_hil.controller.compensation import Compensation, predicted_pose
+from mecanum_hil.controller.drive_model import DriveModel, DriveParams, ramp_follower, respond
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import Geometry
+from mecanum_hil.mecanum.noise import noise_process
 from tests.conftest import scenario_data
 
 

@@ -8,9 +8,9 @@ import sys
 import pytest
 import yaml
 
-from deploy.cli import main
-from mecanum import config
-from mecanum.errors import ConfigError
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 from tests.conftest import CONFIG, ROOT, scenario_data
 
 
@@ -208,7 +208,7 @@ def test_the_physics_step_divides_the_control_period(rate_hz, largest, expected)
 def test_console_script_reports_without_traceback(tmp_path):
     path = write(tmp_path, mutate(["robot", "wheel_radius"], -1.0))
     result = subprocess.run(
-        [sys.executable, "-m", "deploy", "check", str(path)],
+        [sys.executable, "-m", "mecanum_hil", "check", str(path)],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -274,7 +274,7 @@ def test_override_edits_by_dotted_key_and_validates_as_a_file_is():
 
 def test_the_scenario_reference_page_matches_the_schema():
     from docs import readme
-    from mecanum.reference import markdown_reference
+    from mecanum_hil.mecanum.reference import markdown_reference
 
     assert readme.holder("reference") == ROOT / "docs" / "scenario-reference.md"
     assert readme.read("reference") == markdown_reference(), "regenerate with: make reference"

@@ -9,12 +9,12 @@ import can
 import pytest
 import yaml
 
-from controller.node import NodeState
-from deploy.bus.buses import open_bus, unique_channel
-from deploy.record.outputs import RunDirectory
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.errors import StartupError
+from mecanum_hil.controller.node import NodeState
+from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import StartupError
 from tests.conftest import reference_database, scenario_data
 
 VERSION = {
@@ -158,7 +158,7 @@ def test_a_controller_that_finds_no_drives_says_so_once(tmp_path):
     path = tmp_path / "alone.yaml"
     path.write_text(yaml.safe_dump(data.model_dump(mode="json")))
     done = subprocess.run(
-        [sys.executable, "-m", "deploy", "controller", str(path), "--interface", "virtual",
+        [sys.executable, "-m", "mecanum_hil", "controller", str(path), "--interface", "virtual",
          "--channel", unique_channel(), "--out", str(tmp_path / "run"), "--operator-port", "0"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip

@@ -5,9 +5,9 @@ import socket
 import can
 import pytest
 
-from deploy.bus.buses import open_bus
-from deploy.bus.datagram import DatagramHost
-from mecanum.protocol import Codec, Command
+from mecanum_hil.deploy.bus.buses import open_bus
+from mecanum_hil.deploy.bus.datagram import DatagramHost
+from mecanum_hil.mecanum.protocol import Codec, Command
 
 
 @pytest.fixture
@@ -68,7 +68,7 @@ def test_frames_before_the_join_reach_no_one_and_a_gone_peer_is_an_error():
 
 
 def test_a_bad_address_is_one_line():
-    from mecanum.errors import ConfigError
+    from mecanum_hil.mecanum.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"127\.0\.0\.1 only"):
         open_bus("datagram", "udp://10.0.0.1:5000")

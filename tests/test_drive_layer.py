@@ -8,13 +8,13 @@ import json
 import can
 import pytest
 
-from controller.node import NodeState
-from deploy.bus.buses import open_bus
-from deploy.record.outputs import RunDirectory
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config, endpoints
-from mecanum.errors import ConfigError, StartupError
-from mecanum.protocol import Codec, Command
+from mecanum_hil.controller.node import NodeState
+from mecanum_hil.deploy.bus.buses import open_bus
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config, endpoints
+from mecanum_hil.mecanum.errors import ConfigError, StartupError
+from mecanum_hil.mecanum.protocol import Codec, Command
 from tests.conftest import scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -142,9 +142,9 @@ def test_with_the_wheel_watch_off_the_slip_guard_stops_a_robot_dragging_a_held_w
 def _slip_watch_fed(rate: float, seconds: float):
     """A slip guard over a real drive bank whose four drives sampled together every period, the
     encoders disagreeing at ``rate`` [m/s] with one rigid twist for ``seconds``; what it said."""
-    from controller.drive_bank import DriveBank
-    from controller.monitor import SlipWatch
-    from deploy.bus.buses import unique_channel
+    from mecanum_hil.controller.drive_bank import DriveBank
+    from mecanum_hil.controller.monitor import SlipWatch
+    from mecanum_hil.deploy.bus.buses import unique_channel
 
     data = scenario()
     bus = open_bus("virtual", unique_channel())
@@ -178,7 +178,7 @@ def test_the_slip_guard_takes_a_burst_for_slip_not_wheels_that_differ_a_little()
 
 
 def test_another_firmware_build_is_refused_before_any_drive_is_armed(monkeypatch):
-    import firmware_sim.handlers as handlers
+    import mecanum_hil.firmware_sim.handlers as handlers
 
     monkeypatch.setattr(handlers, "FIRMWARE_VERSION", (0, 6, 9, 0))  # drives of another build
     monkeypatch.setattr(handlers, "HARDWARE_VERSION", (4, 4, 58))

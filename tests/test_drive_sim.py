@@ -10,10 +10,10 @@ import struct
 
 import pytest
 
-from deploy.bus.buses import open_bus, unique_channel
-from firmware_sim.electrical import COULOMB_SMOOTHING
-from firmware_sim.node import FirmwareNode
-from mecanum import config
+from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
+from mecanum_hil.firmware_sim.electrical import COULOMB_SMOOTHING
+from mecanum_hil.firmware_sim.node import FirmwareNode
+from mecanum_hil.mecanum import config
 from tests import reference_host
 from tests.conftest import scenario_data
 

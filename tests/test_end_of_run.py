@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.node import NodeState
-from deploy.cli import main
-from deploy.record.outputs import RunDirectory, read_trace
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.errors import StartupError
+from mecanum_hil.controller.node import NodeState
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.record.outputs import RunDirectory, read_trace
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import StartupError
 from tests.conftest import LOADED_MACHINE, scenario_data
 from tests.wire import assert_stopped_on_the_wire, drive_ends
 

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from deploy.cli import main
-from deploy.record.columns import HIL_COLUMNS
-from deploy.tools.energy import energy_table, ratios
-from deploy.tools.saving import drawn, same_path_span
-from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.robot_parameters import ranges
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.tools.energy import energy_table, ratios
+from mecanum_hil.deploy.tools.saving import drawn, same_path_span
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.robot_parameters import ranges
 from tests.conftest import CONFIG
 
 BOTH = {"forward": 0.0, "sideways": 90.0}

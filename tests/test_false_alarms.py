@@ -8,13 +8,18 @@ from __future__ import annotations
 
 import pytest
 
-from controller.monitor import NOISE_SIGMAS, Disturbance
-from deploy.tools import fault_table
-from deploy.tools.false_alarms import quiet_run, scenario_for
-from deploy.tools.fault_table import Detection, detection_cases, on_the_path, target_misses
-from mecanum import config
-from mecanum.kinematics import inverse
-from mecanum.noise import stationary_std
+from mecanum_hil.controller.monitor import NOISE_SIGMAS, Disturbance
+from mecanum_hil.deploy.tools import fault_table
+from mecanum_hil.deploy.tools.false_alarms import quiet_run, scenario_for
+from mecanum_hil.deploy.tools.fault_table import (
+    Detection,
+    detection_cases,
+    on_the_path,
+    target_misses,
+)
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import inverse
+from mecanum_hil.mecanum.noise import stationary_std
 from tests.conftest import CONFIG
 
 SECONDS = 12.0

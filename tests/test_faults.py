@@ -9,13 +9,13 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deploy.bus.buses import TappedBus, open_bus, unique_channel
-from deploy.bus.faults import FaultyBus
-from deploy.cli import main
-from deploy.record.metrics import RUN_SUMMARY_KEYS
-from deploy.record.outputs import RunDirectory
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
+from mecanum_hil.deploy.bus.buses import TappedBus, open_bus, unique_channel
+from mecanum_hil.deploy.bus.faults import FaultyBus
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.record.metrics import RUN_SUMMARY_KEYS
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
 from tests.conftest import LOADED_MACHINE, scenario_data
 
 

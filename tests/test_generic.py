@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from controller.generic import SymbolicSystem, compile_system, derive
-from controller.models import MecanumModel, mecanum_point, mecanum_symbolic
-from mecanum.errors import InvalidSigmaError, ModelError, SingularityError
+from mecanum_hil.controller.generic import SymbolicSystem, compile_system, derive
+from mecanum_hil.controller.models import MecanumModel, mecanum_point, mecanum_symbolic
+from mecanum_hil.mecanum.errors import InvalidSigmaError, ModelError, SingularityError
 
 
 @pytest.fixture(scope="module")

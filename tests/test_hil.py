@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.node import NodeState
-from deploy.bus.buses import open_bus
-from deploy.cli import main
-from deploy.operator import send_command
-from deploy.record.columns import HIL_COLUMNS
-from deploy.record.metrics import RUN_SUMMARY_KEYS
-from deploy.record.outputs import RunDirectory, read_trace
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.errors import StartupError
-from mecanum.kinematics import WHEELS
-from mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling, make_id
+from mecanum_hil.controller.node import NodeState
+from mecanum_hil.deploy.bus.buses import open_bus
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.operator import send_command
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.record.metrics import RUN_SUMMARY_KEYS
+from mecanum_hil.deploy.record.outputs import RunDirectory, read_trace
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import StartupError
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.protocol import AxisError, AxisState, Codec, Command, WheelScaling, make_id
 from tests.conftest import CONFIG, LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -287,7 +287,16 @@ def test_a_processes_run_whose_controller_fails_to_start_says_so_once(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "deploy", "run", str(path), "--out", str(out), "--processes"]
+    command = [
+        sys.executable,
+        "-m",
+        "mecanum_hil",
+        "run",
+        str(path),
+        "--out",
+        str(out),
+        "--processes",
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert done.returncode == 2
     # The controller's own line, not the launcher's second one about its exit status.
@@ -334,7 +343,7 @@ def test_a_controller_alone_writes_the_runs_summary_and_stops_on_the_wire(tmp_pa
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(data))
     drives = subprocess.Popen(
-        [sys.executable, "-m", "deploy", "firmware-sim", str(path), "--serve"],
+        [sys.executable, "-m", "mecanum_hil", "firmware-sim", str(path), "--serve"],
         stdout=subprocess.PIPE,
         text=True,
         cwd=ROOT,

@@ -4,10 +4,10 @@ import can
 import pytest
 import yaml
 
-from controller.drive_model import DriveParams
-from deploy.bus.buses import TappedBus
-from deploy.bus.buslog import BusLog
-from deploy.tools.identification import (
+from mecanum_hil.controller.drive_model import DriveParams
+from mecanum_hil.deploy.bus.buses import TappedBus
+from mecanum_hil.deploy.bus.buslog import BusLog
+from mecanum_hil.deploy.tools.identification import (
     FIT_EVALUATIONS,
     DriveEstimate,
     excitation,
@@ -15,10 +15,15 @@ from deploy.tools.identification import (
     fit_drive,
     simulate,
 )
-from deploy.tools.identify import Identification, format_estimates, identify, write_controller
-from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.protocol import AxisState, Codec, Command
+from mecanum_hil.deploy.tools.identify import (
+    Identification,
+    format_estimates,
+    identify,
+    write_controller,
+)
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.protocol import AxisState, Codec, Command
 from tests.conftest import CONFIG, scenario_data
 
 LAGS = (0.015, 0.02, 0.025, 0.03)  # [s]

@@ -7,14 +7,19 @@ import math
 import pytest
 import yaml
 
-from deploy.bus.buses import TappedBus
-from deploy.bus.buslog import BusLog
-from deploy.cli import main
-from deploy.tools.energy import energy_table, ratios
-from deploy.tools.identify_energy import identify_energy, plan, write_scenario, written_values
-from deploy.tools.losses import PARAMETERS, Leg, Losses, fit, power, true_bearing
-from mecanum import config
-from mecanum.loads import GRAVITY
+from mecanum_hil.deploy.bus.buses import TappedBus
+from mecanum_hil.deploy.bus.buslog import BusLog
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.tools.energy import energy_table, ratios
+from mecanum_hil.deploy.tools.identify_energy import (
+    identify_energy,
+    plan,
+    write_scenario,
+    written_values,
+)
+from mecanum_hil.deploy.tools.losses import PARAMETERS, Leg, Losses, fit, power, true_bearing
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.loads import GRAVITY
 from tests.conftest import CONFIG
 from tests.wire import assert_stopped_on_the_wire
 

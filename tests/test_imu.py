@@ -12,13 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
-from firmware_sim.imu import SimulatedImu
-from mecanum import config
-from mecanum.errors import ProtocolError
-from mecanum.imu import ImuCodec, ImuSample
-from mecanum.protocol import MAX_NODE, make_id
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.firmware_sim.imu import SimulatedImu
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.imu import ImuCodec, ImuSample
+from mecanum_hil.mecanum.protocol import MAX_NODE, make_id
 from tests.conftest import CONFIG
 from tests.test_starts import CASES, merge
 

@@ -10,13 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
-from firmware_sim.faults import EncoderFreeze, FloorAndPush, ForeignHeartbeats
-from firmware_sim.mechanics import TorqueLaw
-from firmware_sim.mechanics.vehicle import Vehicle
-from mecanum import config
-from mecanum.errors import ConfigError
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.firmware_sim.faults import EncoderFreeze, FloorAndPush, ForeignHeartbeats
+from mecanum_hil.firmware_sim.mechanics import TorqueLaw
+from mecanum_hil.firmware_sim.mechanics.vehicle import Vehicle
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 from tests.conftest import CONFIG, scenario_data
 
 SEEDS = range(10)

@@ -54,12 +54,13 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_from_an_empty_folder(tmp_path)
     with tarfile.open(dist / f"{NAME}.tar.gz") as sdist:
         members = {m.removeprefix(f"{NAME}/") for m in sdist.getnames()}
     assert {"LICENSE", "README.md", "pyproject.toml"} <= members
-    assert {f"config/{name}" for name in SHIPPED} <= members
+    assert {f"mecanum_hil/config/{name}" for name in SHIPPED} <= members
     wheel = dist / f"{NAME}-py3-none-any.whl"
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
         for name in SHIPPED:
-            assert archive.read(f"mecanum/shipped/{name}") == (CONFIG / name).read_bytes(), name
+            assert archive.read(f"mecanum_hil/config/{name}") == (CONFIG / name).read_bytes(), name
+        entry_points = archive.read(f"{NAME}.dist-info/entry_points.txt").decode()
         metadata = email.message_from_bytes(archive.read(f"{NAME}.dist-info/METADATA"))
         licence = archive.read(f"{NAME}.dist-info/licenses/LICENSE")
     assert licence == (ROOT / "LICENSE").read_bytes()
@@ -67,12 +68,15 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_from_an_empty_folder(tmp_path)
     assert metadata["Requires-Python"] == PROJECT["requires-python"]
     assert "Programming Language :: Python :: 3.11" in metadata.get_all("Classifier")
     assert metadata.get_payload() == (ROOT / "README.md").read_text(encoding="utf-8")
-    assert not any(n.startswith(("tests/", "docs/")) for n in names)
+    # One top-level name: the package (beside its metadata)
+    assert {n.split("/")[0] for n in names} == {"mecanum_hil", f"{NAME}.dist-info"}
     sources = {
-        p.relative_to(ROOT).as_posix()
-        for top in ("mecanum", "controller", "firmware_sim", "deploy")
+        f"mecanum_hil/{p.relative_to(ROOT).as_posix()}"
+        for top in ("mecanum", "controller", "firmware_sim", "deploy", "config")
         for p in (ROOT / top).rglob("*.py")
     }
+    assert "mecanum-datagram = mecanum_hil.deploy.bus.datagram:" in entry_points
+    assert "mecanum-slcan = mecanum_hil.deploy.slcan.host:" in entry_points
     assert sources <= names, f"not in the wheel (pyproject's packages): {sorted(sources - names)}"
 
     venv, here = tmp_path / "venv", tmp_path / "empty"
@@ -84,7 +88,7 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_from_an_empty_folder(tmp_path)
     # --no-compile: the byte code of numpy, scipy and sympy would double the install's time
     _run([*pip, "install", "--quiet", "--no-compile", str(wheel)], here)
     assert "No broken requirements found" in _run([*pip, "check"], here).stdout
-    code = "import mecanum.catalog as c; print(c.__file__); print(c.directory())"
+    code = "import mecanum_hil.mecanum.catalog as c; print(c.__file__); print(c.directory())"
     where = _run([str(python), "-c", code], here).stdout.split()
     assert all(Path(w).is_relative_to(venv / "lib") for w in where), where
     assert Path(where[1], "circle.yaml").read_bytes() == (CONFIG / "circle.yaml").read_bytes()

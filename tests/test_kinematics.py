@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mecanum.kinematics import (
+from mecanum_hil.mecanum.kinematics import (
     WHEELS,
     Geometry,
     Wheel,

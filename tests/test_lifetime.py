@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from deploy.record.outputs import read_trace
-from deploy.tools.kill_matrix import process_table
+from mecanum_hil.deploy.record.outputs import read_trace
+from mecanum_hil.deploy.tools.kill_matrix import process_table
 from tests.conftest import LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -35,7 +35,7 @@ class Run:
         path = tmp_path / "run.yaml"
         path.write_text(yaml.safe_dump(data))
         self.out = tmp_path / "out"
-        command = [sys.executable, "-m", "deploy", "run", str(path), "--out", str(self.out)]
+        command = [sys.executable, "-m", "mecanum_hil", "run", str(path), "--out", str(self.out)]
         command += [] if runner == "lockstep" else [f"--{runner}"]
         self.process = subprocess.Popen(
             command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -155,13 +155,13 @@ def test_a_processes_run_ended_while_its_children_load_says_so_once(tmp_path):
 def test_a_child_of_a_run_ended_while_it_loads_leaves_the_line_to_the_run(monkeypatch, capsys):
     import types
 
-    from deploy import entry
-    from deploy.lifetime import PARENT
+    from mecanum_hil.deploy import entry
+    from mecanum_hil.deploy.lifetime import PARENT
 
     def loading(argv):  # the command's modules, interrupted while they load
         raise entry._TerminatedEarly()
 
-    monkeypatch.setitem(sys.modules, "deploy.cli", types.SimpleNamespace(main=loading))
+    monkeypatch.setitem(sys.modules, "mecanum_hil.deploy.cli", types.SimpleNamespace(main=loading))
     handler = signal.getsignal(signal.SIGTERM)
     try:
         monkeypatch.setenv(PARENT, str(os.getppid()))
@@ -241,7 +241,7 @@ def test_a_dead_recorder_is_counted_named_and_stops_the_run(tmp_path):
 
 
 def test_a_failing_write_is_recorded_never_raised(tmp_path):
-    from deploy.record.outputs import WholeLineFile
+    from mecanum_hil.deploy.record.outputs import WholeLineFile
 
     full = WholeLineFile(Path("/dev/full"), append=True)  # every write: ENOSPC
     full.write("a whole line\n")
@@ -272,8 +272,8 @@ def test_a_full_disk_stops_the_run_keeps_whole_records_and_the_summary(
 ):
     import can
 
-    from deploy.cli import main
-    from mecanum.protocol import Codec
+    from mecanum_hil.deploy.cli import main
+    from mecanum_hil.mecanum.protocol import Codec
 
     # 30 s of outputs are well over 600 kB (10 s came close to fitting): the disk fills mid-run.
     data = scenario_data(duration=30.0, settle_time=1.0, sigma={"initial": 0, "switches": []})

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.limiter import DemandLimiter, within
-from controller.limits import RAMP_SHARE, RobotLimits
-from mecanum import config
-from mecanum.loads import GRAVITY
+from mecanum_hil.controller.limiter import DemandLimiter, within
+from mecanum_hil.controller.limits import RAMP_SHARE, RobotLimits
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.loads import GRAVITY
 from tests.conftest import scenario_data
 
 SCENARIO = config.validate(scenario_data())

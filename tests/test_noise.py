@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from mecanum.noise import (
+from mecanum_hil.mecanum.noise import (
     OrnsteinUhlenbeck,
     SampledNoise,
     VelocityDisturbance,

@@ -109,7 +109,7 @@ def beat(state, result=None, errors=None):
 def drives(tmp_path):
     from can_remote.server import RemoteServer
 
-    from deploy.bus.buses import unique_channel
+    from mecanum_hil.deploy.bus.buses import unique_channel
 
     reference_host.database()  # skips here, before any process starts, without the reference
     server = RemoteServer(host="127.0.0.1", port=0, interface="virtual", channel=unique_channel())
@@ -125,7 +125,7 @@ def drives(tmp_path):
     )  # fmt: skip
     path = tmp_path / "drives.yaml"
     path.write_text(yaml.safe_dump(data))
-    command = [sys.executable, "-m", "deploy", "firmware-sim", str(path), "--no-noise",
+    command = [sys.executable, "-m", "mecanum_hil", "firmware-sim", str(path), "--no-noise",
                "--interface", "remote", "--channel", url]  # fmt: skip
     # Our own interpreter and module, arguments built here: no shell, no outside input.
     process = subprocess.Popen(command, cwd=ROOT, stderr=subprocess.PIPE, text=True)

@@ -10,14 +10,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from deploy.record.columns import HIL_COLUMNS
-from firmware_sim.axis import Axis, AxisParams
-from firmware_sim.mechanics import build
-from firmware_sim.mechanics.contact import GRAVITY, contacts, normal_loads, wheel_position
-from mecanum import config
-from mecanum.kinematics import WHEELS, forward, inverse
-from mecanum.noise import VelocityDisturbance, noise_process
-from mecanum.protocol import ControlMode, InputMode, WheelScaling
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.firmware_sim.axis import Axis, AxisParams
+from mecanum_hil.firmware_sim.mechanics import build
+from mecanum_hil.firmware_sim.mechanics.contact import (
+    GRAVITY,
+    contacts,
+    normal_loads,
+    wheel_position,
+)
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, forward, inverse
+from mecanum_hil.mecanum.noise import VelocityDisturbance, noise_process
+from mecanum_hil.mecanum.protocol import ControlMode, InputMode, WheelScaling
 from tests.conftest import BASE, CONFIG, scenario_data
 
 MODELS = ("dynamic", "kinematic")
@@ -263,7 +268,7 @@ def test_the_current_limit_bounds_the_torque():
 
 
 def lockstep(data):
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(config.validate(data), None, noise=False, operator=False)
     summary = run.run()
@@ -320,8 +325,8 @@ def _slippery(ramp_rate: float | None) -> dict:
 
 
 def test_a_floor_that_gives_less_than_the_law_asks_slips_drifts_and_ends_at_rest(tmp_path):
-    from deploy.record.outputs import RunDirectory
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
     from tests.wire import assert_stopped_on_the_wire
 
     # A controller not told the drives' ramp steps its yaw rate at the switches.
@@ -345,7 +350,7 @@ def test_a_floor_that_gives_less_than_the_law_asks_slips_drifts_and_ends_at_rest
 
 
 def test_a_yaw_rate_kept_within_the_drives_ramp_keeps_the_floors_grip():
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     figures = {}
     for ramp_rate in (None, 30.1):  # as slippery.yaml: what identify measures of its drives

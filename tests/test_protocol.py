@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mecanum import protocol
-from mecanum.errors import ProtocolError
-from mecanum.kinematics import Wheel
-from mecanum.protocol import Codec, Command, WheelScaling, frame_bits, make_id, split_id
+from mecanum_hil.mecanum import protocol
+from mecanum_hil.mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.kinematics import Wheel
+from mecanum_hil.mecanum.protocol import Codec, Command, WheelScaling, frame_bits, make_id, split_id
 from tests.conftest import reference_database
 
 CODEC = Codec()

@@ -174,8 +174,8 @@ def sections_of(model: type[BaseModel]) -> set[type[BaseModel]]:
 
 
 def test_the_scenario_reference_has_every_section_of_the_schema():
-    from mecanum import config, sweep
-    from mecanum.reference import SECTIONS, SWEEP_SECTIONS
+    from mecanum_hil.mecanum import config, sweep
+    from mecanum_hil.mecanum.reference import SECTIONS, SWEEP_SECTIONS
 
     rendered = {model for _, model in SECTIONS}
     assert sections_of(config.Scenario) <= rendered, sections_of(config.Scenario) - rendered

@@ -3,9 +3,9 @@
 import pydantic
 import pytest
 
-from deploy.record.outputs import RunDirectory
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
 from tests.conftest import CONFIG
 from tests.wire import assert_stopped_on_the_wire
 

@@ -6,11 +6,11 @@ import can
 import numpy as np
 import pytest
 
-from deploy.operator import OperatorServer
-from deploy.record.outputs import read_trace
-from deploy.record.recorder import RECORDER_NICE, Recorder
-from deploy.record.rings import FRAME_DTYPE, SharedRing
-from mecanum import config
+from mecanum_hil.deploy.operator import OperatorServer
+from mecanum_hil.deploy.record.outputs import read_trace
+from mecanum_hil.deploy.record.recorder import RECORDER_NICE, Recorder
+from mecanum_hil.deploy.record.rings import FRAME_DTYPE, SharedRing
+from mecanum_hil.mecanum import config
 from tests.conftest import scenario_data
 
 

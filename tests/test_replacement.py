@@ -10,12 +10,18 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from controller.replacement import PathRequest, TimedPath, Twist, TwistRequest, path_refusal
-from controller.trajectories import Sample
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.errors import ConfigError
+from mecanum_hil.controller.replacement import (
+    PathRequest,
+    TimedPath,
+    Twist,
+    TwistRequest,
+    path_refusal,
+)
+from mecanum_hil.controller.trajectories import Sample
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 from tests.conftest import scenario_data
 
 TIMES = [0.0, 1.5, 3.0, 4.5]

@@ -6,8 +6,8 @@ import signal
 import subprocess
 import sys
 
-from deploy.record.metrics import RUN_SUMMARY_KEYS
-from deploy.reports import ProcessDeath, RunSummary
+from mecanum_hil.deploy.record.metrics import RUN_SUMMARY_KEYS
+from mecanum_hil.deploy.reports import ProcessDeath, RunSummary
 
 
 def test_a_child_killed_is_a_death_noticed_when_the_controller_stopped():

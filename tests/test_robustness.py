@@ -15,20 +15,26 @@ import pytest
 import yaml
 from can.interfaces.virtual import channels as virtual_channels
 
-from controller.node import NodeState
-from deploy.operator import OperatorServer, SerialChannel, Session, handle_line, send_command
-from deploy.pacing import (
+from mecanum_hil.controller.node import NodeState
+from mecanum_hil.deploy.operator import (
+    OperatorServer,
+    SerialChannel,
+    Session,
+    handle_line,
+    send_command,
+)
+from mecanum_hil.deploy.pacing import (
     SHORT_SLICE,
     default_slice,
     granted_slice,
     paced_loop,
     request_short_slice,
 )
-from deploy.record.outputs import RunDirectory, read_trace
-from deploy.record.telemetry import rerun_executable
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.protocol import AxisState, Codec, Command
+from mecanum_hil.deploy.record.outputs import RunDirectory, read_trace
+from mecanum_hil.deploy.record.telemetry import rerun_executable
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.protocol import AxisState, Codec, Command
 from tests.conftest import LOADED_MACHINE, ROOT, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -187,7 +193,8 @@ def start_run(tmp_path, duration, extra=(), operator=None, **sections):
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / "out"
     process = subprocess.Popen(
-        [sys.executable, "-m", "deploy", "run", str(path), "--out", str(out), "--realtime", *extra],
+        [sys.executable, "-m", "mecanum_hil", "run", str(path), "--out", str(out), "--realtime",
+         *extra],
         cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     url = None
@@ -443,7 +450,7 @@ def test_stop_gets_through_eight_silent_connections_under_realtime(tmp_path):
         try:
             assert send_command(url, "STATUS", timeout=30) == "ERR too many connections"
             stop = subprocess.run(
-                [sys.executable, "-m", "deploy", "operator", "--connect", url, "stop"],
+                [sys.executable, "-m", "mecanum_hil", "operator", "--connect", url, "stop"],
                 capture_output=True, text=True, timeout=120, cwd=ROOT,
             )  # fmt: skip
             assert (stop.returncode, stop.stdout) == (0, "OK stopping\n"), stop.stderr

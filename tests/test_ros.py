@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 import yaml
 
-from deploy import cli
-from mecanum.kinematics import forward
+from mecanum_hil.deploy import cli
+from mecanum_hil.mecanum.kinematics import forward
 
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = Path(__file__).with_name("ros_client.py")
@@ -98,7 +98,7 @@ def run_with_client(
         assert client.stdout.readline().strip() == "ready", client.stderr.read()  # type: ignore[union-attr]
         out = tmp_path / "run"
         run = subprocess.run(
-            [sys.executable, "-m", "deploy", "run", str(config), "--out", str(out), "--ros",
+            [sys.executable, "-m", "mecanum_hil", "run", str(config), "--out", str(out), "--ros",
              "--operator-port", "0", *run_args],
             env=env, capture_output=True, text=True, timeout=120,
         )  # fmt: skip
@@ -160,7 +160,7 @@ def test_a_user_reads_the_run_on_ros2_as_trace_csv_holds_it(tmp_path: Path) -> N
     # REP 105 frames; the odometry equal to the trace's, to 1e-9.
     assert {(m["frame"], m["child"]) for m in odom} == {("odom", "base_link")}
     geometry_r, geometry_k = 0.05, 0.35
-    from mecanum.kinematics import Geometry
+    from mecanum_hil.mecanum.kinematics import Geometry
 
     geometry = Geometry(geometry_r, geometry_k)
     compared = 0
@@ -284,7 +284,7 @@ def test_sigma_stop_and_resume_from_ros2_take_effect_on_the_wire(tmp_path: Path)
 
 @needs_ros
 def test_a_planner_drives_the_run_by_a_path_and_a_teleop_by_a_twist(tmp_path: Path) -> None:
-    from controller.replacement import TimedPath
+    from mecanum_hil.controller.replacement import TimedPath
 
     config = scenario_file(tmp_path, wait_for_subscriber=20.0)
     steps = "0,0,0,0;1.5,0.3,0.2,0.3;3.0,0.5,0.2,0.3"
@@ -363,9 +363,9 @@ def test_the_simulators_process_publishes_the_true_pose_in_real_time(tmp_path: P
 
 
 def test_a_period_record_is_the_row_in_its_fixed_type() -> None:
-    from deploy.ros.records import RECORD_DTYPE, RecordMaker
-    from deploy.runs.lockstep import InProcessRun
-    from mecanum import config
+    from mecanum_hil.deploy.ros.records import RECORD_DTYPE, RecordMaker
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.mecanum import config
     from tests.conftest import scenario_data
 
     sigma = {"initial": 1, "switches": []}
@@ -390,7 +390,7 @@ def test_a_period_record_is_the_row_in_its_fixed_type() -> None:
         run.close()
     running = [(r, row) for r, row in zip(typed, [row for _, row in records], strict=True) if row]
     assert len(running) > 100 and typed["row"][0] == 0  # start-up: a record, no odometry
-    from deploy.record.columns import HIL_COLUMNS
+    from mecanum_hil.deploy.record.columns import HIL_COLUMNS
 
     col = {name: i for i, name in enumerate(HIL_COLUMNS)}
     for record, row in running:
@@ -405,7 +405,7 @@ def test_a_period_record_is_the_row_in_its_fixed_type() -> None:
 def test_ros_requests_are_answered_by_the_operator_channels_rules() -> None:
     import multiprocessing
 
-    from deploy.ros.bridge import RosChannel
+    from mecanum_hil.deploy.ros.bridge import RosChannel
 
     class Target:
         def __init__(self) -> None:

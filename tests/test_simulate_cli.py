@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from deploy.cli import main
-from deploy.record.outputs import read_trace
-from deploy.tools.compare import significant
-from mecanum.noise import noise_process
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.record.outputs import read_trace
+from mecanum_hil.deploy.tools.compare import significant
+from mecanum_hil.mecanum.noise import noise_process
 from tests.conftest import CONFIG, ROOT, scenario_data
 
 REQUIRED_COLUMNS = [

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from deploy.slcan.adapter import SlcanAdapter, Status
-from deploy.slcan.codec import (
+from mecanum_hil.deploy.slcan.adapter import SlcanAdapter, Status
+from mecanum_hil.deploy.slcan.codec import (
     BEL,
     MAX_LINE,
     LineSplitter,
@@ -17,8 +17,8 @@ from deploy.slcan.codec import (
     parse_command,
     parse_frame,
 )
-from deploy.slcan.wire import BusWire
-from mecanum.protocol import frame_bits
+from mecanum_hil.deploy.slcan.wire import BusWire
+from mecanum_hil.mecanum.protocol import frame_bits
 
 
 @st.composite

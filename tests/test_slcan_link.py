@@ -10,21 +10,21 @@ import can
 import pytest
 import yaml
 
-from deploy.bus.buses import open_bus
-from deploy.cli import main
-from deploy.pacing import paced_loop
-from deploy.record.outputs import RunDirectory, read_trace
-from deploy.runs.nodes import (
+from mecanum_hil.deploy.bus.buses import open_bus
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.pacing import paced_loop
+from mecanum_hil.deploy.record.outputs import RunDirectory, read_trace
+from mecanum_hil.deploy.runs.nodes import (
     CONTROLLER_SUMMARY,
     CONTROLLER_TRACE,
     ControllerOptions,
     RealtimeController,
 )
-from deploy.slcan.bridge import SlcanAdapterServer
-from firmware_sim.node import FirmwareNode
-from mecanum import config
-from mecanum.errors import StartupError
-from mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
+from mecanum_hil.deploy.slcan.bridge import SlcanAdapterServer
+from mecanum_hil.firmware_sim.node import FirmwareNode
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import StartupError
+from mecanum_hil.mecanum.protocol import AxisState, Codec, Command, ControlMode, InputMode
 from tests.conftest import scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
@@ -313,7 +313,7 @@ def test_run_slcan_tracks_to_its_normal_end_through_the_adapter(slcan_run):
 
 
 def tmp_lockstep(scenario):
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     return InProcessRun(scenario, None, noise=False, operator=False).run()
 

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.join import plan
-from controller.limits import RobotLimits
-from controller.setup import gate_yaw_rate
-from controller.trajectories import Reference
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
+from mecanum_hil.controller.join import plan
+from mecanum_hil.controller.limits import RobotLimits
+from mecanum_hil.controller.setup import gate_yaw_rate
+from mecanum_hil.controller.trajectories import Reference
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
 from tests.conftest import scenario_data
 
 COLUMN = {name: i for i, name in enumerate(HIL_COLUMNS)}
@@ -202,7 +202,7 @@ def test_the_energy_saving_gate_is_derived_from_the_robot_where_not_set():
 
 def cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "deploy", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "mecanum_hil", *args], capture_output=True, text=True, timeout=120
     )
 
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from deploy.cli import main
-from deploy.tools import campaign
-from deploy.tools.sweep import Cluster, connect, run_plan, run_task
-from mecanum import sweep
+from mecanum_hil.deploy.cli import main
+from mecanum_hil.deploy.tools import campaign
+from mecanum_hil.deploy.tools.sweep import Cluster, connect, run_plan, run_task
+from mecanum_hil.mecanum import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -135,7 +135,7 @@ def test_local_cluster_options_are_refused_with_a_scheduler(tmp_path, capsys):
 
 def test_the_sweep_reference_matches_the_schema():
     from docs import readme
-    from mecanum.reference import SWEEP_SECTIONS, markdown_reference
+    from mecanum_hil.mecanum.reference import SWEEP_SECTIONS, markdown_reference
 
     expected = markdown_reference(SWEEP_SECTIONS)
     assert readme.read("sweep-reference") == expected, "regenerate with: make reference"
@@ -355,7 +355,7 @@ def group_ends(group: int, within: float) -> bool:
 
 
 def test_a_shortened_sweep_shortens_every_combination_as_run_duration_does(tmp_path):
-    from mecanum import config
+    from mecanum_hil.mecanum import config
 
     plan = sweep.load(write_sweep(tmp_path, {"noise.seed": [1, 2]}))
     short = sweep.shortened(plan, 2.0)

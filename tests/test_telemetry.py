@@ -9,12 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deploy.record.columns import TRACE_COLUMNS
-from deploy.record.outputs import RunDirectory
-from deploy.record.telemetry import Telemetry, footprint, rerun_executable, wheel_outlines
-from deploy.runs.lockstep import InProcessRun
-from deploy.tools.simulate import integrate
-from mecanum import config
+from mecanum_hil.deploy.record.columns import TRACE_COLUMNS
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.record.telemetry import (
+    Telemetry,
+    footprint,
+    rerun_executable,
+    wheel_outlines,
+)
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.deploy.tools.simulate import integrate
+from mecanum_hil.mecanum import config
 from tests.conftest import scenario_data
 
 EXPECTED = {

@@ -8,11 +8,11 @@ from typing import Any
 
 import pytest
 
-from controller.torque_check import TorqueCheck
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
-from mecanum.kinematics import WHEELS, inverse
-from mecanum.protocol import Command
+from mecanum_hil.controller.torque_check import TorqueCheck
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, inverse
+from mecanum_hil.mecanum.protocol import Command
 from tests.conftest import CONFIG
 
 SEEDS = range(10)

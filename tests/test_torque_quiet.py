@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from deploy.runs.lockstep import InProcessRun
-from mecanum import config
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
 from tests.conftest import CONFIG
 
 

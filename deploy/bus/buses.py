@@ -13,7 +13,13 @@ from typing import Any
 import can
 from can.interfaces.virtual import VirtualBus
 
-from mecanum.errors import BusError, ConfigError
+from mecanum_hil.deploy.bus.datagram import HOST_CHANNEL
+from mecanum_hil.mecanum.errors import BusError, ConfigError
+
+SLCAN = "mecanum-slcan"
+DATAGRAM = "mecanum-datagram"
+"""The project's python-can interfaces, as registered (pyproject.toml's can.interface entry
+points): python-can's own names (slcan, udp_multicast) stay python-can's."""
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: Any) -> can.BusABC:
@@ -23,14 +29,12 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs:
     device's bitrate is set by ``ip link`` (deploy/can-up.sh).
     """
     try:
-        if interface == "slcan":
-            from deploy.slcan.host import open_slcan
-
-            return open_slcan(channel, bitrate)
+        if interface == "slcan":  # the project's slcan host, over python-can's own
+            return can.Bus(interface=SLCAN, channel=channel, bitrate=bitrate, ignore_config=True)
         if interface in ("datagram", "datagram-host"):  # --realtime's two-node bus
-            from deploy.bus.datagram import DatagramHost, open_datagram
-
-            return DatagramHost() if interface == "datagram-host" else open_datagram(channel)
+            if interface == "datagram-host":
+                channel = HOST_CHANNEL
+            return can.Bus(interface=DATAGRAM, channel=channel, ignore_config=True)
         if interface == "virtual":
             return FilteredVirtualBus(channel, **kwargs)
         bus = can.Bus(interface=interface, channel=channel, **kwargs)

@@ -11,8 +11,8 @@ from typing import TextIO, cast
 import can
 from can.io import CanutilsLogWriter
 
-from deploy.record.outputs import WholeLineFile
-from mecanum.protocol import frame_bits
+from mecanum_hil.deploy.record.outputs import WholeLineFile
+from mecanum_hil.mecanum.protocol import frame_bits
 
 CAN_LOG = "can.log"
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import can
 
-from mecanum.protocol import WireMessage
+from mecanum_hil.mecanum.protocol import WireMessage
 
 SCHEME = "udp://"
 _FRAME = struct.Struct("<dIBB8s")
@@ -138,6 +138,10 @@ def _socket() -> socket.socket:
     return sock
 
 
+HOST_CHANNEL = "host"
+"""The channel that opens the drives' end of the bus (see :class:`DatagramChannelBus`)."""
+
+
 class DatagramHost(DatagramBus):
     """The drives' end: a port on 127.0.0.1 (:attr:`url`), the peer the first to say hello."""
 
@@ -154,17 +158,28 @@ def parse_url(url: str) -> tuple[str, int]:
     return host, int(port)
 
 
+class DatagramChannelBus(DatagramBus):
+    """The datagram bus as python-can opens it: ``can.Bus(interface="mecanum-datagram",
+    channel=URL)`` joins the drives' end at URL (the controller's end); ``channel="host"``
+    opens a drives' end on a free port of 127.0.0.1 (its :attr:`url` names it)."""
+
+    def __init__(self, channel: str = HOST_CHANNEL, **kwargs: Any) -> None:
+        if channel == HOST_CHANNEL:
+            super().__init__(_socket(), None, **kwargs)
+            return
+        peer = parse_url(channel)
+        sock = _socket()
+        # Connected: the kernel drops datagrams from any other sender, and a send to a port
+        # that closed fails the next call (ECONNREFUSED) instead of vanishing.
+        sock.connect(peer)
+        super().__init__(sock, peer, **kwargs)
+        try:
+            sock.send(_HELLO)
+        except OSError as exc:
+            self.shutdown()
+            raise can.CanOperationError(f"{channel}: {exc}", exc.errno) from exc
+
+
 def open_datagram(url: str, **kwargs: Any) -> DatagramBus:
     """The controller's end, joined to the drives' end at ``url``."""
-    peer = parse_url(url)
-    sock = _socket()
-    # Connected: the kernel drops datagrams from any other sender, and a send to a port that
-    # closed fails the next call (ECONNREFUSED) instead of vanishing.
-    sock.connect(peer)
-    bus = DatagramBus(sock, peer, **kwargs)
-    try:
-        sock.send(_HELLO)
-    except OSError as exc:
-        bus.shutdown()
-        raise can.CanOperationError(f"{url}: {exc}", exc.errno) from exc
-    return bus
+    return DatagramChannelBus(url, **kwargs)

@@ -17,8 +17,8 @@ from collections.abc import Callable
 import can
 import numpy as np
 
-from deploy.bus.buses import ForwardingBus
-from mecanum import config
+from mecanum_hil.deploy.bus.buses import ForwardingBus
+from mecanum_hil.mecanum import config
 
 
 class FaultyBus(ForwardingBus):

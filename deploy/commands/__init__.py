@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from deploy.commands import (
+from mecanum_hil.deploy.commands import (
     bench,
     check,
     compare,

@@ -6,8 +6,8 @@ import argparse
 import sys
 from typing import Any
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 DEFAULT_CONFIG = "circle"
 """The scenario the bench measures unless told another."""
@@ -77,21 +77,21 @@ def run(args: argparse.Namespace) -> int:
     if args.kill_matrix:
         return _kill_matrix(args, scenario)
     if args.ros:
-        from deploy.tools.ros_bench import bench_ros, format_ros
+        from mecanum_hil.deploy.tools.ros_bench import bench_ros, format_ros
 
         ros = bench_ros(scenario, [100.0, 500.0], args.ros_duration, args.realtime_priority)
         print("\n".join(format_ros(ros)))
         common.write_json(args.json, {"ros": ros})
         return 0
     if args.stress:
-        from deploy.tools.bench import bench_stress, format_stress
+        from mecanum_hil.deploy.tools.bench import bench_stress, format_stress
 
         stress = bench_stress(scenario, args.stress_duration, args.realtime_priority)
         print(format_stress(stress))
         common.write_json(args.json, {"stress": stress})
         return 0
-    from deploy.tools.bench import format_table, run_bench
-    from deploy.tools.progress import progress_bar
+    from mecanum_hil.deploy.tools.bench import format_table, run_bench
+    from mecanum_hil.deploy.tools.progress import progress_bar
 
     with progress_bar(STAGES, "bench", unit="stages") as update:
         done = 0
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _kill_matrix(args: argparse.Namespace, scenario: config.Scenario) -> int:
     """--kill-matrix: each real-time runner's processes killed at seeded instants, tabulated."""
-    from deploy.tools.kill_matrix import as_json, format_matrix, kill_matrix
+    from mecanum_hil.deploy.tools.kill_matrix import as_json, format_matrix, kill_matrix
 
     outcomes = kill_matrix(
         scenario,

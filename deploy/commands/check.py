@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -27,7 +27,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controller.feasibility import check
+    from mecanum_hil.controller.feasibility import check
 
     scenario = common.scenario(args)
     for line in check(scenario, Path(args.config).name):

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mecanum import catalog, config
+from mecanum_hil.mecanum import catalog, config
 
 VIEWERS = ("none", "spawn", "web")
 VIEWER_HELP = "none: write run.rrd; spawn: native viewer; web: web viewer on 127.0.0.1"
@@ -111,7 +111,7 @@ def ros_scenario(args: argparse.Namespace, loaded: config.Scenario) -> config.Sc
     the simulated drives report what the bridge publishes."""
     if not getattr(args, "ros", False):
         return loaded
-    from deploy.ros import require, with_drive_reports
+    from mecanum_hil.deploy.ros import require, with_drive_reports
 
     require()
     return with_drive_reports(loaded)
@@ -119,7 +119,7 @@ def ros_scenario(args: argparse.Namespace, loaded: config.Scenario) -> config.Sc
 
 def check_operator_port(loaded: config.Scenario, number: int | None) -> None:
     """A busy operator port refuses the run before it makes its output directory."""
-    from deploy.operator import check_port
+    from mecanum_hil.deploy.operator import check_port
 
     check_port(loaded.operator, number)
 
@@ -132,7 +132,7 @@ def announce(text: str) -> None:
 def write_json(path: str | None, data: object) -> None:
     """The --json file of a command, when one was asked for."""
     if path:
-        from deploy.record.outputs import OutputError
+        from mecanum_hil.deploy.record.outputs import OutputError
 
         try:
             Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")

@@ -18,8 +18,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import make_directory
-    from deploy.tools.compare import compare_figure, load_run, table
+    from mecanum_hil.deploy.record.outputs import make_directory
+    from mecanum_hil.deploy.tools.compare import compare_figure, load_run, table
 
     directories = [Path(args.dir_a), Path(args.dir_b)]
     runs = [(d.resolve().name, *load_run(d)) for d in directories]

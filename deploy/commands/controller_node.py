@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import Any
 
-from deploy.commands import common
+from mecanum_hil.deploy.commands import common
 
 
 def add_parser(subparsers: Any) -> None:
@@ -33,8 +33,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import RunDirectory
-    from deploy.runs.nodes import ControllerOptions, RealtimeController
+    from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.runs.nodes import ControllerOptions, RealtimeController
 
     scenario = common.ros_scenario(args, common.scenario(args))
     common.check_operator_port(scenario, args.operator_port)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mecanum import catalog, config
+from mecanum_hil.mecanum import catalog, config
 
 
 def add_parser(subparsers: Any) -> None:

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 
 def speeds(text: str) -> tuple[float, ...]:
@@ -52,8 +52,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.tools.energy import SPEEDS, as_json, energy_table, format_table
-    from deploy.tools.saving import saving
+    from mecanum_hil.deploy.tools.energy import SPEEDS, as_json, energy_table, format_table
+    from mecanum_hil.deploy.tools.saving import saving
 
     scenario = config.load(args.config)
     name = Path(args.config).name
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         result["ranges"] = _ranges(scenario, rows, args.workers, progress)
     common.write_json(args.json, result)
     if args.figure:
-        from deploy.tools.energy import direction_figure, direction_sweep
+        from mecanum_hil.deploy.tools.energy import direction_figure, direction_sweep
 
         sweep = direction_sweep(scenario, chosen, progress=progress)
         path = direction_figure(sweep, Path(args.figure), f"{name}: steady motion over the bus")
@@ -82,8 +82,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _ranges(scenario: config.Scenario, rows: Any, workers: int, progress: Any) -> dict[str, str]:
     """--ranges: the ratio at each speed and the modes' saving over the parameters' ranges."""
-    from deploy.tools.energy import ratios
-    from deploy.tools.energy_ranges import ratio_spreads, saving_spread
+    from mecanum_hil.deploy.tools.energy import ratios
+    from mecanum_hil.deploy.tools.energy_ranges import ratio_spreads, saving_spread
 
     progress(f"over the parameters' ranges ({workers} workers)")
     spreads = ratio_spreads(scenario, sorted(ratios(rows)), workers)

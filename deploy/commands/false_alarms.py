@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
+from mecanum_hil.deploy.commands import common
 
 
 def add_parser(subparsers: Any) -> None:
@@ -27,7 +27,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.tools.false_alarms import format_sweep, sweep
+    from mecanum_hil.deploy.tools.false_alarms import format_sweep, sweep
 
     scenario = common.scenario(args)
     name = Path(args.config).name

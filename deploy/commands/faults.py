@@ -9,7 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
+from mecanum_hil.deploy.commands import common
 
 
 def add_parser(subparsers: Any) -> None:
@@ -37,7 +37,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.seeds is not None:
         return detections(args)
-    from deploy.tools.fault_table import fault_table, format_fault_table
+    from mecanum_hil.deploy.tools.fault_table import fault_table, format_fault_table
 
     rows = fault_table(common.scenario(args), args.seed)
     print(format_fault_table(rows))
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
 def detections(args: argparse.Namespace) -> int:
     """faults --seeds: each fault over seeds, with and without the IMU, and target 8's misses."""
-    from deploy.tools.fault_table import (
+    from mecanum_hil.deploy.tools.fault_table import (
         detection_table,
         format_detection_table,
         on_the_path,

@@ -7,8 +7,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -43,13 +43,13 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import RunDirectory, make_directory
-    from deploy.runs.nodes import DrivesOptions, RealtimeDrives
+    from mecanum_hil.deploy.record.outputs import RunDirectory, make_directory
+    from mecanum_hil.deploy.runs.nodes import DrivesOptions, RealtimeDrives
 
     scenario = config.load(args.config)
     address = _bus_options(args)  # refused before the output directory is made
     if args.ros:  # a part of a --ros run: the drives report what the bridge publishes
-        from deploy.ros import with_drive_reports
+        from mecanum_hil.deploy.ros import with_drive_reports
 
         scenario = with_drive_reports(scenario)
     out = None
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 def _bus_options(args: argparse.Namespace) -> tuple[str, int] | None:
     """The bus options' conflicts refused (ConfigError); --slcan-server's host and port."""
     if args.slcan_server:
-        from deploy.slcan.server import parse_address
+        from mecanum_hil.deploy.slcan.server import parse_address
 
         if args.interface or args.channel:
             raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
@@ -94,7 +94,7 @@ def _serve_slcan(
     args: argparse.Namespace, scenario: config.Scenario, out: Any, host: str, port: int
 ) -> int:
     """--slcan-server: the drives behind a simulated SLCAN adapter on TCP, until the run ends."""
-    from deploy.slcan.bridge import serve_firmware
+    from mecanum_hil.deploy.slcan.bridge import serve_firmware
 
     serve_firmware(
         scenario,

@@ -9,13 +9,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 if TYPE_CHECKING:
     import can
 
-    from deploy.bus.buslog import BusLog
+    from mecanum_hil.deploy.bus.buslog import BusLog
 
 
 def add_parser(subparsers: Any) -> None:
@@ -41,7 +41,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.tools.identify import format_estimates, identify, write_controller
+    from mecanum_hil.deploy.tools.identify import format_estimates, identify, write_controller
 
     scenario = config.load(args.config)
     bus_log, tap = _bus_log(args.out)
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _identify_energy(args: argparse.Namespace, scenario: config.Scenario, tap: Any) -> int:
     """identify --energy: the losses' experiment, its fit and (--write) the scenario it gives."""
-    from deploy.tools.identify_energy import (
+    from mecanum_hil.deploy.tools.identify_energy import (
         format_fit,
         identify_energy,
         write_scenario,
@@ -123,9 +123,9 @@ def _bus_log(
     """--out: the can.log of the bus and the tap that writes every frame into it."""
     if not out:
         return None, None
-    from deploy.bus.buses import TappedBus
-    from deploy.bus.buslog import CAN_LOG, BusLog
-    from deploy.record.outputs import make_directory
+    from mecanum_hil.deploy.bus.buses import TappedBus
+    from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
+    from mecanum_hil.deploy.record.outputs import make_directory
 
     log = BusLog(make_directory(Path(out)) / CAN_LOG)
 

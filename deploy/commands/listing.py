@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mecanum import catalog
+from mecanum_hil.mecanum import catalog
 
 
 def add_parser(subparsers: Any) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from controller.supervisor import MODE_NAMES
-from deploy.operator import DEFAULT_URL
+from mecanum_hil.controller.supervisor import MODE_NAMES
+from mecanum_hil.deploy.operator import DEFAULT_URL
 
 ACTIONS = (
     ("status", "print the controller's state"),
@@ -36,7 +36,7 @@ def line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.operator import send_command
+    from mecanum_hil.deploy.operator import send_command
 
     reply = send_command(args.connect, line(args), token=args.token)
     print(reply)

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -16,8 +16,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
-    from deploy.record.outputs import FIGURE, TRACE, read_trace
+    from mecanum_hil.deploy.record.figures import NOISE_FIGURE, save_noise_figure, save_paper_figure
+    from mecanum_hil.deploy.record.outputs import FIGURE, TRACE, read_trace
 
     directory = Path(args.dir)
     trace_path = directory / TRACE

@@ -8,11 +8,11 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-from deploy.commands import common
-from mecanum import config
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum import config
 
 if TYPE_CHECKING:
-    from deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.record.outputs import RunDirectory
 
 
 def add_parser(subparsers: Any) -> None:
@@ -40,7 +40,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.record.outputs import RunDirectory
 
     scenario = common.ros_scenario(args, common.scenario(args))
     if (args.processes or args.realtime) and args.viewer != "none":
@@ -71,13 +71,13 @@ def _separate(
 ) -> dict[str, Any]:
     """A run whose drives are another process's or paced by the wall clock: its summary."""
     if args.processes:
-        from deploy.runs.separate import ProcessesOptions, run_processes
+        from mecanum_hil.deploy.runs.separate import ProcessesOptions, run_processes
 
         return run_processes(scenario, out, ProcessesOptions(noise=not args.no_noise, ros=args.ros))
-    from deploy.runs.separate import RealtimeOptions
+    from mecanum_hil.deploy.runs.separate import RealtimeOptions
 
     if args.realtime:
-        from deploy.runs.separate import run_realtime
+        from mecanum_hil.deploy.runs.separate import run_realtime
 
         options = RealtimeOptions(
             noise=not args.no_noise,
@@ -86,7 +86,7 @@ def _separate(
             ros=args.ros,
         )
         return run_realtime(scenario, out, options)
-    from deploy.runs.slcan import run_slcan
+    from mecanum_hil.deploy.runs.slcan import run_slcan
 
     port = 0 if args.operator_port is None else args.operator_port
     return run_slcan(scenario, out, RealtimeOptions(not args.no_noise, port, ros=args.ros))
@@ -96,8 +96,8 @@ def _lockstep(
     args: argparse.Namespace, scenario: config.Scenario, out: RunDirectory
 ) -> tuple[dict[str, Any], Any]:
     """The run in one process on simulated time: its summary and its live telemetry."""
-    from deploy.runs.lockstep import InProcessRun
-    from deploy.tools.progress import progress_bar
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.tools.progress import progress_bar
 
     run = InProcessRun(
         scenario,

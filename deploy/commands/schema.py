@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -19,8 +19,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mecanum import sweep
-    from mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference
+    from mecanum_hil.mecanum import sweep
+    from mecanum_hil.mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference
 
     if args.markdown:
         print(markdown_reference(SWEEP_SECTIONS if args.sweep else SECTIONS), end="")

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from deploy.commands import common
+from mecanum_hil.deploy.commands import common
 
 
 def add_parser(subparsers: Any) -> None:
@@ -21,12 +21,12 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.columns import TRACE_COLUMNS
-    from deploy.record.figures import NOISE_FIGURE, save_noise_figure
-    from deploy.record.outputs import RunDirectory
-    from deploy.record.telemetry import RECORDING, record_trace
-    from deploy.tools.progress import progress_bar
-    from deploy.tools.simulate import simulate
+    from mecanum_hil.deploy.record.columns import TRACE_COLUMNS
+    from mecanum_hil.deploy.record.figures import NOISE_FIGURE, save_noise_figure
+    from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.record.telemetry import RECORDING, record_trace
+    from mecanum_hil.deploy.tools.progress import progress_bar
+    from mecanum_hil.deploy.tools.simulate import simulate
 
     scenario = common.scenario(args)
     out = RunDirectory(args.out)

@@ -9,12 +9,12 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from deploy.commands import common
-from mecanum.errors import EXIT_INTERRUPTED, ConfigError
+from mecanum_hil.deploy.commands import common
+from mecanum_hil.mecanum.errors import EXIT_INTERRUPTED, ConfigError
 
 if TYPE_CHECKING:
-    from deploy.tools.sweep import Cluster, Outcome
-    from mecanum.sweep import Plan
+    from mecanum_hil.deploy.tools.sweep import Cluster, Outcome
+    from mecanum_hil.mecanum.sweep import Plan
 
 
 def add_parser(subparsers: Any) -> None:
@@ -43,9 +43,9 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.record.outputs import make_directory
-    from deploy.tools import campaign
-    from mecanum import sweep
+    from mecanum_hil.deploy.record.outputs import make_directory
+    from mecanum_hil.deploy.tools import campaign
+    from mecanum_hil.mecanum import sweep
 
     plan = sweep.load(args.sweep)
     if args.duration is not None:
@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _campaign(args: argparse.Namespace, plan: Plan, runs: Path | None) -> tuple[Outcome, Cluster]:
     """Every run of ``plan`` on the cluster the options name, a progress bar advancing a row."""
-    from deploy.tools.progress import progress_bar
-    from deploy.tools.sweep import connect, run_plan
+    from mecanum_hil.deploy.tools.progress import progress_bar
+    from mecanum_hil.deploy.tools.sweep import connect, run_plan
 
     total = len(plan.combinations)
     with connect(args.workers, args.scheduler, args.dashboard) as cluster:
@@ -104,7 +104,7 @@ def _figures(
     args: argparse.Namespace, plan: Plan, outcome: Outcome, cluster: Cluster, figure: str | None
 ) -> dict[str, Any]:
     """sweep.json's content but its wall time: what ran where, and how it ended."""
-    from deploy.tools.campaign import FIGURE
+    from mecanum_hil.deploy.tools.campaign import FIGURE
 
     rows = outcome.rows
     return {

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from controller.columns import CONTROL_COLUMNS
-from controller.node import RECORD_COLUMNS
-from firmware_sim.node import PLANT_COLUMNS
+from mecanum_hil.controller.columns import CONTROL_COLUMNS
+from mecanum_hil.controller.node import RECORD_COLUMNS
+from mecanum_hil.firmware_sim.node import PLANT_COLUMNS
 
 NOISE_COLUMNS = ("n1", "n2", "n3")
 """The actuation noise added to u (units of u; zero without noise)."""

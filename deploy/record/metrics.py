@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from controller.supervisor import SwitchEvent
-from deploy.record.columns import TRACE_COLUMNS
-from mecanum import config
-from mecanum.kinematics import WHEELS
+from mecanum_hil.controller.supervisor import SwitchEvent
+from mecanum_hil.deploy.record.columns import TRACE_COLUMNS
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
 
 
 def _col(trace: np.ndarray, name: str, columns: Sequence[str] = TRACE_COLUMNS) -> np.ndarray:

@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import yaml
 
-from mecanum.errors import MecanumHilError
+from mecanum_hil.mecanum.errors import MecanumHilError
 
 if TYPE_CHECKING:
-    from mecanum import config
+    from mecanum_hil.mecanum import config
 
 TRACE = "trace.csv"
 SUMMARY = "summary.json"

@@ -23,9 +23,13 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from controller.supervisor import SwitchEvent
-from deploy.lifetime import group_signals_blocked, ignore_group_signals, parent_death_signal
-from deploy.record.rings import (
+from mecanum_hil.controller.supervisor import SwitchEvent
+from mecanum_hil.deploy.lifetime import (
+    group_signals_blocked,
+    ignore_group_signals,
+    parent_death_signal,
+)
+from mecanum_hil.deploy.record.rings import (
     FLAG_ERROR,
     FLAG_EXTENDED,
     FLAG_REMOTE,
@@ -33,13 +37,13 @@ from deploy.record.rings import (
     FRAME_DTYPE,
     SharedRing,
 )
-from mecanum import config
-from mecanum.errors import MecanumHilError
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import MecanumHilError
 
 if TYPE_CHECKING:
-    from deploy.bus.buslog import BusLog
-    from deploy.record.outputs import TraceWriter
-    from deploy.record.telemetry import Telemetry
+    from mecanum_hil.deploy.bus.buslog import BusLog
+    from mecanum_hil.deploy.record.outputs import TraceWriter
+    from mecanum_hil.deploy.record.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
@@ -123,8 +127,8 @@ def _serve(spec: RecorderSpec, conn: Any) -> None:
         return  # the run died before the request took effect
     # Background work: on a busy machine the loop and the drives go first, the rings wait.
     os.nice(RECORDER_NICE)
-    from deploy.bus.buslog import CAN_LOG, BusLog
-    from deploy.record.outputs import RunDirectory, TraceWriter
+    from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
+    from mecanum_hil.deploy.record.outputs import RunDirectory, TraceWriter
 
     out = RunDirectory(spec.out)
     rows = SharedRing((float, (len(spec.columns),)), spec.row_capacity, spec.rows_ring)
@@ -134,7 +138,7 @@ def _serve(spec: RecorderSpec, conn: Any) -> None:
     bus_log = BusLog(out.file(CAN_LOG)) if spec.bus_log else None
     telemetry = None
     if spec.recording:  # rerun's import (25 s in the emulated guest) only where it is used
-        from deploy.record.telemetry import RECORDING, Telemetry
+        from mecanum_hil.deploy.record.telemetry import RECORDING, Telemetry
 
         telemetry = Telemetry(
             out.file(RECORDING), scenario, spec.columns, title=spec.title, stream_to=spec.stream_to
@@ -389,8 +393,8 @@ class Recorder:
 
         What the recorder had taken from the rings but not yet written is gone with it: the
         records the run put, less the whole records in the files, are the loss."""
-        from deploy.bus.buslog import BusLog
-        from deploy.record.outputs import WholeLineFile, format_row
+        from mecanum_hil.deploy.bus.buslog import BusLog
+        from mecanum_hil.deploy.record.outputs import WholeLineFile, format_row
 
         trace, bus_log = self._files
         header = whole_lines(trace) > 0

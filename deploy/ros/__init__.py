@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import importlib.util
 
-from mecanum import config
-from mecanum.errors import ConfigError
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 
 INSTALL = "pip install 'mecanum-hil[ros]'"
 MODULES = (

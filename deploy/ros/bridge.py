@@ -18,16 +18,16 @@ import time
 from collections.abc import Sequence
 from typing import Any, Protocol
 
-from controller.replacement import PathRequest, TimedPath, TwistRequest
-from controller.trajectories import Replacement
-from deploy.lifetime import group_signals_blocked
-from deploy.operator import Controllable, Session, handle_line
-from deploy.record.rings import SharedRing
-from deploy.ros import require
-from deploy.ros.node import BridgeSpec, serve
-from deploy.ros.records import RECORD_DTYPE
-from mecanum import config
-from mecanum.errors import MecanumHilError
+from mecanum_hil.controller.replacement import PathRequest, TimedPath, TwistRequest
+from mecanum_hil.controller.trajectories import Replacement
+from mecanum_hil.deploy.lifetime import group_signals_blocked
+from mecanum_hil.deploy.operator import Controllable, Session, handle_line
+from mecanum_hil.deploy.record.rings import SharedRing
+from mecanum_hil.deploy.ros import require
+from mecanum_hil.deploy.ros.node import BridgeSpec, serve
+from mecanum_hil.deploy.ros.records import RECORD_DTYPE
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import MecanumHilError
 
 log = logging.getLogger(__name__)
 

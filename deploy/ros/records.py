@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.node import RECORD_COLUMNS, ControllerNode, NodeState
-from mecanum.kinematics import forward
+from mecanum_hil.controller.node import RECORD_COLUMNS, ControllerNode, NodeState
+from mecanum_hil.mecanum.kinematics import forward
 
 STATES = tuple(NodeState)
 """The node's states, by their index in a record."""

@@ -22,11 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from deploy.lifetime import group_signals_blocked, ignore_group_signals, parent_death_signal
-from deploy.record.rings import SharedRing
-from deploy.ros import require
-from deploy.ros.node import POLL, ROS_NICE, STREAM_DEPTH, _pose, to_stamp
-from mecanum import config
+from mecanum_hil.deploy.lifetime import (
+    group_signals_blocked,
+    ignore_group_signals,
+    parent_death_signal,
+)
+from mecanum_hil.deploy.record.rings import SharedRing
+from mecanum_hil.deploy.ros import require
+from mecanum_hil.deploy.ros.node import POLL, ROS_NICE, STREAM_DEPTH, _pose, to_stamp
+from mecanum_hil.mecanum import config
 
 log = logging.getLogger(__name__)
 

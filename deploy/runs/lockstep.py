@@ -16,18 +16,23 @@ from typing import Any
 
 import numpy as np
 
-from controller.node import ControllerNode, NodeState
-from deploy.bus.buses import Tap, unique_channel
-from deploy.bus.buslog import CAN_LOG, BusLog
-from deploy.bus.faults import DriveSnapshot, NodeFaults
-from deploy.lifetime import uninterrupted
-from deploy.pacing import Terminated, termination_as_interrupt
-from deploy.record.columns import HIL_COLUMNS, hil_row
-from deploy.record.outputs import BackgroundWriter, RunDirectory, TraceWriter, output_failed
-from deploy.reports import RunSummary
-from deploy.session import RunSession, controller_figures, firmware_figures
-from firmware_sim.node import FirmwareNode
-from mecanum import config
+from mecanum_hil.controller.node import ControllerNode, NodeState
+from mecanum_hil.deploy.bus.buses import Tap, unique_channel
+from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
+from mecanum_hil.deploy.bus.faults import DriveSnapshot, NodeFaults
+from mecanum_hil.deploy.lifetime import uninterrupted
+from mecanum_hil.deploy.pacing import Terminated, termination_as_interrupt
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS, hil_row
+from mecanum_hil.deploy.record.outputs import (
+    BackgroundWriter,
+    RunDirectory,
+    TraceWriter,
+    output_failed,
+)
+from mecanum_hil.deploy.reports import RunSummary
+from mecanum_hil.deploy.session import RunSession, controller_figures, firmware_figures
+from mecanum_hil.firmware_sim.node import FirmwareNode
+from mecanum_hil.mecanum import config
 
 OUTPUT_CHECK = 10
 """Every how many periods the run looks whether its outputs still write."""
@@ -97,7 +102,7 @@ class InProcessRun:
 
     def _open_channels(self, operator: bool, operator_port: int | None, ros: bool) -> None:
         """The operator's channels (``operator``) and the ROS 2 bridge (``ros``)."""
-        from deploy.operator import close_channels, start_channels
+        from mecanum_hil.deploy.operator import close_channels, start_channels
 
         scenario, session = self.scenario, self.session
         self.channels = session.acquire(
@@ -105,8 +110,8 @@ class InProcessRun:
             close_channels,
         )
         if ros:
-            from deploy.ros.bridge import RosBridge
-            from deploy.ros.records import RecordMaker
+            from mecanum_hil.deploy.ros.bridge import RosBridge
+            from mecanum_hil.deploy.ros.records import RecordMaker
 
             self.ros = session.acquire(
                 RosBridge(scenario, self.controller, lockstep=True, truth=True),
@@ -123,7 +128,7 @@ class InProcessRun:
         )
         self.telemetry = None
         if out is not None:
-            from deploy.record.telemetry import RECORDING, Telemetry
+            from mecanum_hil.deploy.record.telemetry import RECORDING, Telemetry
 
             self.telemetry = session.acquire(
                 Telemetry(out.file(RECORDING), scenario, HIL_COLUMNS, viewer, "HIL run"),

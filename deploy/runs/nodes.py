@@ -19,13 +19,13 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from controller.drive_bank import interface_name
-from controller.node import ControllerNode, NodeState
-from deploy.bus.buses import LoopbackServer
-from deploy.bus.faults import NodeFaults
-from deploy.lifetime import uninterrupted
-from deploy.operator import close_channels, serve_channels_until, start_channels
-from deploy.pacing import (
+from mecanum_hil.controller.drive_bank import interface_name
+from mecanum_hil.controller.node import ControllerNode, NodeState
+from mecanum_hil.deploy.bus.buses import LoopbackServer
+from mecanum_hil.deploy.bus.faults import NodeFaults
+from mecanum_hil.deploy.lifetime import uninterrupted
+from mecanum_hil.deploy.operator import close_channels, serve_channels_until, start_channels
+from mecanum_hil.deploy.pacing import (
     COLLECT_EVERY,
     LoopTiming,
     SchedulerState,
@@ -40,17 +40,17 @@ from deploy.pacing import (
     termination_as_interrupt,
     use_realtime_priority,
 )
-from deploy.record.columns import NODE_COLUMNS
-from deploy.record.outputs import RunDirectory, WholeLineFile, output_failed, read_trace
-from deploy.reports import ControllerReport, DriveReport, ProcessDeath
-from deploy.session import NodeBus, RunSession, controller_figures, firmware_figures
-from firmware_sim.node import PLANT_COLUMNS, FirmwareNode
-from mecanum import config
-from mecanum.errors import BusError, MecanumHilError
+from mecanum_hil.deploy.record.columns import NODE_COLUMNS
+from mecanum_hil.deploy.record.outputs import RunDirectory, WholeLineFile, output_failed, read_trace
+from mecanum_hil.deploy.reports import ControllerReport, DriveReport, ProcessDeath
+from mecanum_hil.deploy.session import NodeBus, RunSession, controller_figures, firmware_figures
+from mecanum_hil.firmware_sim.node import PLANT_COLUMNS, FirmwareNode
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import BusError, MecanumHilError
 
 if TYPE_CHECKING:
-    from deploy.record.recorder import Recorder
-    from deploy.ros.truth import TruthPublisher
+    from mecanum_hil.deploy.record.recorder import Recorder
+    from mecanum_hil.deploy.ros.truth import TruthPublisher
 
 log = logging.getLogger(__name__)
 
@@ -167,7 +167,7 @@ class RealtimeController:
             raise
 
     def _acquire(self) -> None:
-        from deploy.record.recorder import Recorder
+        from mecanum_hil.deploy.record.recorder import Recorder
 
         scenario, options, session = self.scenario, self.options, self.session
         recorder = Recorder(
@@ -185,8 +185,8 @@ class RealtimeController:
             close_channels,
         )
         if options.ros:
-            from deploy.ros.bridge import RosBridge
-            from deploy.ros.records import RecordMaker
+            from mecanum_hil.deploy.ros.bridge import RosBridge
+            from mecanum_hil.deploy.ros.records import RecordMaker
 
             self.bridge = session.acquire(
                 RosBridge(scenario, self.node, lockstep=False), self._close_ros
@@ -432,7 +432,7 @@ class RealtimeDrives:
         if self.plant:
             self.plant.writerow(("t_node", *PLANT_COLUMNS))
         if self.options.ros:
-            from deploy.ros.truth import TruthPublisher
+            from mecanum_hil.deploy.ros.truth import TruthPublisher
 
             self.truth = self.session.acquire(
                 TruthPublisher(self.scenario, start), TruthPublisher.close

@@ -26,16 +26,16 @@ from typing import Any
 import can
 import numpy as np
 
-from deploy.bus.buses import LoopbackServer, open_bus
-from deploy.bus.buslog import CAN_LOG, BusLog
-from deploy.bus.faults import SETTLE_AFTER_STOP
-from deploy.lifetime import HeldSignals, start_child, uninterrupted
-from deploy.pacing import Terminated
-from deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS, hil_rows
-from deploy.record.outputs import RunDirectory, output_failed, read_trace
-from deploy.record.recorder import whole_lines
-from deploy.reports import DriveReport, ProcessDeath, RunSummary, not_started
-from deploy.runs.nodes import (
+from mecanum_hil.deploy.bus.buses import LoopbackServer, open_bus
+from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
+from mecanum_hil.deploy.bus.faults import SETTLE_AFTER_STOP
+from mecanum_hil.deploy.lifetime import HeldSignals, start_child, uninterrupted
+from mecanum_hil.deploy.pacing import Terminated
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS, hil_rows
+from mecanum_hil.deploy.record.outputs import RunDirectory, output_failed, read_trace
+from mecanum_hil.deploy.record.recorder import whole_lines
+from mecanum_hil.deploy.reports import DriveReport, ProcessDeath, RunSummary, not_started
+from mecanum_hil.deploy.runs.nodes import (
     CONTROLLER_SUMMARY,
     CONTROLLER_TRACE,
     FIRMWARE_SUMMARY,
@@ -44,17 +44,17 @@ from deploy.runs.nodes import (
     RealtimeController,
     read_plant,
 )
-from deploy.session import RunSession, shutdown_bus
-from firmware_sim.node import PLANT_COLUMNS
-from mecanum import config
-from mecanum.errors import ERROR_EXIT_STATUS, MecanumHilError, ReportedError
+from mecanum_hil.deploy.session import RunSession, shutdown_bus
+from mecanum_hil.firmware_sim.node import PLANT_COLUMNS
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ERROR_EXIT_STATUS, MecanumHilError, ReportedError
 
 log = logging.getLogger(__name__)
 
 STARTUP_GRACE = 1.5
 """Seconds between launching the processes and their shared t = 0 (imports take time)."""
 CHILD_ENV = {"PYTHONUNBUFFERED": "1"}
-DEPLOY = [sys.executable, "-m", "deploy"]
+DEPLOY = [sys.executable, "-m", "mecanum_hil"]
 """The command of a process of the run: this interpreter, the stack's command line."""
 
 
@@ -448,8 +448,8 @@ def run_realtime(
 def merge(session: RunSession, end: RunEnd) -> RunSummary:
     """trace.csv = the controller's rows + the true pose interpolated at their node times;
     then run.rrd, the figures and summary.json, which is returned."""
-    from controller.supervisor import SwitchEvent
-    from deploy.record.telemetry import RECORDING, record_trace
+    from mecanum_hil.controller.supervisor import SwitchEvent
+    from mecanum_hil.deploy.record.telemetry import RECORDING, record_trace
 
     out, scenario = session.out, session.scenario
     assert out is not None

@@ -12,10 +12,10 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from deploy.record.outputs import RunDirectory
-from deploy.runs.separate import DriveLink, RealtimeOptions, run_realtime
-from deploy.slcan.bridge import ADAPTER_SUMMARY
-from mecanum import config
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.separate import DriveLink, RealtimeOptions, run_realtime
+from mecanum_hil.deploy.slcan.bridge import ADAPTER_SUMMARY
+from mecanum_hil.mecanum import config
 
 ANNOUNCE = "slcan adapter on "
 SLCAN_LINK = DriveLink(

@@ -14,7 +14,7 @@ from enum import IntFlag
 
 import can
 
-from deploy.slcan.codec import (
+from mecanum_hil.deploy.slcan.codec import (
     BEL,
     CR,
     SlcanCommand,

@@ -17,14 +17,14 @@ from typing import Any
 
 import can
 
-from deploy.bus.buses import open_bus, unique_channel
-from deploy.record.outputs import RunDirectory
-from deploy.runs.nodes import DrivesOptions, RealtimeDrives
-from deploy.slcan.adapter import SlcanAdapter, Status
-from deploy.slcan.codec import LineSplitter
-from deploy.slcan.server import SerialLineServer
-from deploy.slcan.wire import BusWire
-from mecanum import config
+from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
+from mecanum_hil.deploy.record.outputs import RunDirectory
+from mecanum_hil.deploy.runs.nodes import DrivesOptions, RealtimeDrives
+from mecanum_hil.deploy.slcan.adapter import SlcanAdapter, Status
+from mecanum_hil.deploy.slcan.codec import LineSplitter
+from mecanum_hil.deploy.slcan.server import SerialLineServer
+from mecanum_hil.deploy.slcan.wire import BusWire
+from mecanum_hil.mecanum import config
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import can
 
-from mecanum.config import SLCAN_BITRATES
-from mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.config import SLCAN_BITRATES
+from mecanum_hil.mecanum.errors import ProtocolError
 
 CR = b"\r"
 BEL = b"\x07"

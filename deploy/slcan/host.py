@@ -20,7 +20,7 @@ from typing import Any
 import can
 import serial
 
-from deploy.slcan.codec import CR, LineSplitter, SlcanError, parse_frame
+from mecanum_hil.deploy.slcan.codec import CR, LineSplitter, SlcanError, parse_frame
 
 log = logging.getLogger(__name__)
 
@@ -36,14 +36,17 @@ SLEEP_AFTER_OPEN = 2.0
 
 def open_slcan(channel: str, bitrate: int | None = None) -> can.BusABC:
     """python-can's slcan bus on ``channel`` (a device, ``DEVICE@BAUD`` or a pyserial URL)."""
+    return SerialLineChannelBus(channel, bitrate)
+
+
+def _python_can_slcan(channel: str, bitrate: int | None) -> can.BusABC:
     network = channel.startswith(("socket://", "rfc2217://"))
-    inner = can.Bus(
+    return can.Bus(
         interface="slcan",
         channel=channel,
         bitrate=bitrate,
         sleep_after_open=0.0 if network else SLEEP_AFTER_OPEN,
     )
-    return SerialLineBus(inner)
 
 
 def _frame(line: bytes) -> can.Message:
@@ -144,3 +147,13 @@ class SerialLineBus(can.BusABC):  # type: ignore[misc]
             port: Any = getattr(self.inner, "serialPortOrig", None)
             if port is not None:
                 port.close()
+
+
+class SerialLineChannelBus(SerialLineBus):
+    """The slcan host as python-can opens it: ``can.Bus(interface="mecanum-slcan",
+    channel=DEVICE, bitrate=...)`` (a device, ``DEVICE@BAUD`` or a pyserial URL; ``bitrate``
+    [bit/s] set on the adapter). Other keyword arguments of python-can's configuration are not
+    the adapter's: ignored."""
+
+    def __init__(self, channel: str, bitrate: int | None = None, **kwargs: Any) -> None:
+        super().__init__(_python_can_slcan(channel, bitrate))

@@ -14,7 +14,7 @@ import socket
 import threading
 from collections.abc import Callable
 
-from mecanum.errors import ConfigError
+from mecanum_hil.mecanum.errors import ConfigError
 
 log = logging.getLogger(__name__)
 

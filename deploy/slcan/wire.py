@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import can
 
-from mecanum.protocol import frame_bits
+from mecanum_hil.mecanum.protocol import frame_bits
 
 FIFO_FRAMES = 32
 """Frames the adapter's transmit FIFO holds (a typical adapter's)."""

@@ -19,19 +19,19 @@ from typing import Any
 
 import numpy as np
 
-from controller.form import ModelForm
-from controller.generic import compile_system
-from controller.law import UnifiedLaw
-from controller.models import MecanumModel, mecanum_point, mecanum_symbolic
-from controller.setup import build_supervisor, mecanum_gains
-from controller.supervisor import ModeController
-from controller.trajectories import Reference
-from deploy.bus.buses import open_bus, unique_channel
-from deploy.runs.lockstep import InProcessRun
-from deploy.tools.node_timing import time_node_periods
-from mecanum import config
-from mecanum.kinematics import wrap_angle
-from mecanum.protocol import frame_bits
+from mecanum_hil.controller.form import ModelForm
+from mecanum_hil.controller.generic import compile_system
+from mecanum_hil.controller.law import UnifiedLaw
+from mecanum_hil.controller.models import MecanumModel, mecanum_point, mecanum_symbolic
+from mecanum_hil.controller.setup import build_supervisor, mecanum_gains
+from mecanum_hil.controller.supervisor import ModeController
+from mecanum_hil.controller.trajectories import Reference
+from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.deploy.tools.node_timing import time_node_periods
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import wrap_angle
+from mecanum_hil.mecanum.protocol import frame_bits
 
 Timer = Callable[[], int]
 
@@ -176,10 +176,10 @@ def bench_plant_step(scenario: config.Scenario, steps: int) -> dict[str, Any]:
 
 
 def _plant_step(scenario: config.Scenario, steps: int) -> dict[str, Any]:
-    from firmware_sim.axis import Axis, AxisParams
-    from firmware_sim.mechanics import build
-    from mecanum.kinematics import WHEELS, inverse
-    from mecanum.protocol import ControlMode, InputMode, WheelScaling
+    from mecanum_hil.firmware_sim.axis import Axis, AxisParams
+    from mecanum_hil.firmware_sim.mechanics import build
+    from mecanum_hil.mecanum.kinematics import WHEELS, inverse
+    from mecanum_hil.mecanum.protocol import ControlMode, InputMode, WheelScaling
 
     dt = scenario.physics_step
     plant = build(scenario)
@@ -238,9 +238,9 @@ def realtime_run(
     (:func:`cpu_figures`); ``exclude()``: this process's children that are not the run's;
     ``ros``: the run with --ros (deploy/tools/ros_bench.py).
     """
-    from deploy.record.outputs import RunDirectory
-    from deploy.runs.separate import STARTUP_GRACE, RealtimeOptions, run_realtime
-    from deploy.tools.cpu import CpuWindow, in_function
+    from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.runs.separate import STARTUP_GRACE, RealtimeOptions, run_realtime
+    from mecanum_hil.deploy.tools.cpu import CpuWindow, in_function
 
     out.mkdir(parents=True, exist_ok=True)
     directory = RunDirectory(out / "run")
@@ -302,7 +302,7 @@ def bench_realtime(
     """--realtime at each of ``rates`` [Hz] for ``duration`` [s], each after the host's floor
     (an empty loop paced the same way, ``floor_seconds``, default ``duration``): lateness,
     misses and each process's CPU per period beside the floor's and a period's own work."""
-    from deploy.tools.stress import host_floor
+    from mecanum_hil.deploy.tools.stress import host_floor
 
     results: dict[str, Any] = {}
     for rate in rates:
@@ -327,7 +327,7 @@ def bench_stress(
     scenario: config.Scenario, duration: float, priority: int | None = None
 ) -> dict[str, Any]:
     """100 and 500 Hz real time, ``duration`` [s] each, beside deploy.tools.stress's stressors."""
-    from deploy.tools import stress
+    from mecanum_hil.deploy.tools import stress
 
     def run(rate: float, stressors: stress.Stressors) -> dict[str, Any]:
         at_rate = _at_rate(scenario, rate, duration, priority)
@@ -391,7 +391,7 @@ def run_bench(
     rates = [100.0, 500.0] if quick else [100.0, 500.0, 1000.0]
     results["realtime"] = bench_realtime(scenario, rates, 2.0 if quick else 20.0, realtime_priority)
     say("ros")
-    from deploy.tools.ros_bench import bench_ros
+    from mecanum_hil.deploy.tools.ros_bench import bench_ros
 
     ros_rates = [100.0] if quick else [100.0, 500.0]
     results["ros"] = bench_ros(scenario, ros_rates, 2.0 if quick else 20.0, realtime_priority)
@@ -404,7 +404,7 @@ def run_bench(
         results["node_period_us"]["median"] / bus_time_us
     )
     say("slcan")
-    from deploy.tools.slcan_bench import bench_slcan
+    from mecanum_hil.deploy.tools.slcan_bench import bench_slcan
 
     results["slcan"] = bench_slcan(scenario, quick)
     results["slcan"]["node_period_us"]["virtual_median"] = results["node_period_us"]["median"]
@@ -477,8 +477,8 @@ def format_stress(results: dict[str, Any]) -> str:
 
 def _campaign(scenario: config.Scenario, runs: int, workers: int) -> dict[str, Any]:
     """``runs`` offline runs over noise seeds on a fresh local cluster of ``workers``."""
-    from deploy.tools.sweep import connect, run_plan
-    from mecanum import sweep
+    from mecanum_hil.deploy.tools.sweep import connect, run_plan
+    from mecanum_hil.mecanum import sweep
 
     noisy = {"noise": {"q": 0.0, "k": 1.0}} if scenario.noise is None else {}
     base = config.override(scenario, noisy, "bench").model_dump(mode="json")
@@ -588,7 +588,7 @@ def _realtime_lines(results: dict[str, Any]) -> list[str]:
         )
     lines += format_cpu(results["realtime"])
     if "ros" in results:
-        from deploy.tools.ros_bench import format_ros
+        from mecanum_hil.deploy.tools.ros_bench import format_ros
 
         lines += format_ros(results["ros"])
     return lines

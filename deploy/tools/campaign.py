@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mecanum.sweep import Plan, is_seed
+from mecanum_hil.mecanum.sweep import Plan, is_seed
 
 RESULTS = "results.csv"
 CAMPAIGN = "sweep.json"

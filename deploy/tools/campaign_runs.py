@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 RUNNERS = ("simulate", "run")
 
@@ -36,11 +36,11 @@ def execute(
 def _simulate(
     scenario: config.Scenario, controller: str, noise: bool, out: Path | None
 ) -> dict[str, Any]:
-    from deploy.tools.simulate import simulate
+    from mecanum_hil.deploy.tools.simulate import simulate
 
     result = simulate(scenario, controller, noise=noise)
     if out is not None:
-        from deploy.record.outputs import RunDirectory
+        from mecanum_hil.deploy.record.outputs import RunDirectory
 
         directory = RunDirectory(out)
         directory.begin()
@@ -50,8 +50,8 @@ def _simulate(
 
 
 def _run(scenario: config.Scenario, noise: bool, out: Path | None) -> dict[str, Any]:
-    from deploy.record.outputs import RunDirectory
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     directory = None
     if out is not None:

@@ -13,9 +13,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from deploy.record.figures import shade_modes
-from deploy.record.outputs import SUMMARY, TRACE, read_trace
-from mecanum.errors import ConfigError
+from mecanum_hil.deploy.record.figures import shade_modes
+from mecanum_hil.deploy.record.outputs import SUMMARY, TRACE, read_trace
+from mecanum_hil.mecanum.errors import ConfigError
 
 FIGURES = (
     ("rms_position_error", "rms position error after settle_time [mm]", 1000.0),

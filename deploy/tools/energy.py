@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 SPEEDS = (0.25, 0.5, 1.0)
 """[m/s]"""
@@ -105,7 +105,7 @@ def run_case(
 ) -> EnergyRow:
     """Run one case (a :func:`steady_scenario` at ``speed``) in lockstep, measure its window
     (from the scenario's settle_time to its duration's last 0.5 s)."""
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(scenario, None, noise=False, operator=False)
     controller, plant = run.controller, run.firmware.plant

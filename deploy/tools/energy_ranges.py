@@ -18,8 +18,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-from mecanum import config
-from mecanum.robot_parameters import Range, ranges, with_value
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.robot_parameters import Range, ranges, with_value
 
 BOTH: dict[str, float | None] = {"forward": 0.0, "sideways": 90.0}
 
@@ -79,7 +79,7 @@ def _nominal(data: dict[str, Any], key: str) -> float:
 
 
 def _ratio_job(job: tuple[dict[str, Any], float]) -> float:
-    from deploy.tools.energy import energy_table, ratios
+    from mecanum_hil.deploy.tools.energy import energy_table, ratios
 
     data, speed = job
     rows = energy_table(config.validate(data, "energy"), [speed], BOTH)
@@ -89,7 +89,7 @@ def _ratio_job(job: tuple[dict[str, Any], float]) -> float:
 
 
 def _saving_job(data: dict[str, Any]) -> float:
-    from deploy.tools.saving import saving
+    from mecanum_hil.deploy.tools.saving import saving
 
     return saving(data).share
 

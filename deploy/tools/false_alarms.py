@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def margins(scenario: config.Scenario, summary: dict[str, Any], run: Any) -> dic
 
 def quiet_run(scenario: config.Scenario) -> QuietRun:
     """Run ``scenario`` in lockstep with its noise."""
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(scenario, None, operator=False)
     summary = run.run()

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 FAULT_CASES: dict[str, dict[str, object]] = {
     "none": {},
@@ -47,7 +47,7 @@ def simulated_cases(
     scenario: from ``at`` [s] on (default: half its duration, 10 s at most), the patch where
     its reference is then; the patch and the push only on the dynamic plant (they act on
     forces)."""
-    from controller.trajectories import Reference
+    from mecanum_hil.controller.trajectories import Reference
 
     if at is None:
         at = min(10.0, scenario.duration / 2)
@@ -84,7 +84,7 @@ def fault_table(
     scenario: config.Scenario, seed: int = 3, cases: dict[str, dict[str, object]] | None = None
 ) -> list[dict[str, object]]:
     """Run each case in lockstep (no outputs, noise off); one row of figures per case."""
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     rows = []
     if cases is None:
@@ -159,7 +159,7 @@ def on_the_path(scenario: config.Scenario) -> config.Scenario:
     """``scenario`` started where its reference starts, heading along it at its speed (the
     shipped scenarios start metres off their paths: a fault in their approach would be
     measured against the approach)."""
-    from controller.trajectories import Reference
+    from mecanum_hil.controller.trajectories import Reference
 
     sample = Reference(scenario.trajectory)(0.0)
     vx, vy = float(sample.x[1]), float(sample.y[1])
@@ -247,7 +247,7 @@ def _with_faults(
 
 def _trace(scenario: config.Scenario) -> tuple[dict[str, Any], np.ndarray, tuple[float, float]]:
     """The run's summary, its rows and the true position where the plant ended [m]."""
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(scenario, None, operator=False)
     summary = run.run()
@@ -257,9 +257,9 @@ def _trace(scenario: config.Scenario) -> tuple[dict[str, Any], np.ndarray, tuple
 
 def _effect_time(case: FaultCase, scenario: config.Scenario, rows: np.ndarray) -> float:
     """When the fault first acts on the motion [s on the run clock]."""
-    from deploy.record.columns import HIL_COLUMNS
-    from mecanum.kinematics import WHEELS
-    from mecanum.loads import wheel_position
+    from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+    from mecanum_hil.mecanum.kinematics import WHEELS
+    from mecanum_hil.mecanum.loads import wheel_position
 
     col = {name: i for i, name in enumerate(HIL_COLUMNS)}
     times = rows[:, col["t_node"]]
@@ -280,7 +280,7 @@ def _effect_time(case: FaultCase, scenario: config.Scenario, rows: np.ndarray) -
 
 
 def _off_path(rows: np.ndarray, start: float, end: float) -> float:
-    from deploy.record.columns import HIL_COLUMNS
+    from mecanum_hil.deploy.record.columns import HIL_COLUMNS
 
     col = {name: i for i, name in enumerate(HIL_COLUMNS)}
     t = rows[:, col["t_node"]]
@@ -296,7 +296,7 @@ def _off_path(rows: np.ndarray, start: float, end: float) -> float:
 def _after(rows: np.ndarray, stop: float | None, end: tuple[float, float]) -> float:
     """How far the robot went from its true position at ``stop`` [s] to where the plant
     ended [m] (0 without a stop): the stop's travel, the brake's or the coast's."""
-    from deploy.record.columns import HIL_COLUMNS
+    from mecanum_hil.deploy.record.columns import HIL_COLUMNS
 
     if stop is None or not len(rows):
         return 0.0
@@ -327,7 +327,7 @@ def detect(
         right = bool(case.causes) and any(cause in text for cause in case.causes)
     speed = summary.get("speed_at_end")
     if speed is None and len(rows):  # a run that reached its end: its last measured speed
-        from deploy.record.columns import HIL_COLUMNS
+        from mecanum_hil.deploy.record.columns import HIL_COLUMNS
 
         speed = math.hypot(*rows[-1, [HIL_COLUMNS.index(c) for c in ("v1_meas", "v2_meas")]])
     return Detection(

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from controller.drive_model import DriveModel, DriveParams
-from mecanum.errors import SafetyError
+from mecanum_hil.controller.drive_model import DriveModel, DriveParams
+from mecanum_hil.mecanum.errors import SafetyError
 
 SETTLE = 0.5
 """Zero held before the first step and after the chirp [s]."""

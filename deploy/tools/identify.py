@@ -27,21 +27,21 @@ from typing import Any
 import can
 import yaml
 
-from controller.drive_bank import DriveBank
-from controller.monitor import fault
-from controller.shutdown import Shutdown
-from controller.startup import Startup
-from deploy.tools.identification import (
+from mecanum_hil.controller.drive_bank import DriveBank
+from mecanum_hil.controller.monitor import fault
+from mecanum_hil.controller.shutdown import Shutdown
+from mecanum_hil.controller.startup import Startup
+from mecanum_hil.deploy.tools.identification import (
     FIT_EVALUATIONS,
     DriveEstimate,
     excitation,
     excitation_length,
     fit_drive,
 )
-from mecanum import config
-from mecanum.errors import ConfigError, SafetyError
-from mecanum.kinematics import WHEELS, Wheel
-from mecanum.protocol import Codec, Command
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError, SafetyError
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.protocol import Codec, Command
 
 RATE_HZ = 250.0
 """Command and sampling rate of the experiment [Hz]: arrival times are known to 4 ms."""
@@ -217,7 +217,7 @@ def identify(
 ) -> Identification:
     """Run the experiment on the configured bus; ``tap`` wraps the host's bus (a log);
     ``progress`` is told what the fit is doing."""
-    from deploy.bus.buses import open_bus, unique_channel
+    from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
 
     interface = interface or scenario.bus.interface
     lockstep = interface == "virtual"
@@ -247,9 +247,9 @@ def _lockstep(
     channel: str,
     firmware_setup: Callable[[Any], None] | None,
 ) -> None:
-    from deploy.bus.buses import open_bus
-    from deploy.bus.faults import wrap as wrap_faults
-    from firmware_sim.node import FirmwareNode
+    from mecanum_hil.deploy.bus.buses import open_bus
+    from mecanum_hil.deploy.bus.faults import wrap as wrap_faults
+    from mecanum_hil.firmware_sim.node import FirmwareNode
 
     clock = {"t": 0.0}
     faults = scenario.faults
@@ -274,7 +274,7 @@ def _lockstep(
 def _realtime(node: IdentifyNode) -> None:
     import time
 
-    from deploy.pacing import paced_loop, termination_as_interrupt
+    from mecanum_hil.deploy.pacing import paced_loop, termination_as_interrupt
 
     with termination_as_interrupt():
         paced_loop(1.0 / RATE_HZ, time.monotonic(), node.step)

@@ -25,11 +25,11 @@ from typing import Any
 import can
 import yaml
 
-from controller.drive_bank import DriveBank
-from controller.monitor import fault
-from controller.shutdown import Shutdown
-from controller.startup import Startup
-from deploy.tools.losses import (
+from mecanum_hil.controller.drive_bank import DriveBank
+from mecanum_hil.controller.monitor import fault
+from mecanum_hil.controller.shutdown import Shutdown
+from mecanum_hil.controller.startup import Startup
+from mecanum_hil.deploy.tools.losses import (
     Leg,
     LossFit,
     fit,
@@ -37,10 +37,10 @@ from deploy.tools.losses import (
     proxy,
     roller_keys,
 )
-from mecanum import config
-from mecanum.errors import ConfigError, ProtocolError, SafetyError
-from mecanum.kinematics import WHEELS, inverse
-from mecanum.protocol import Codec, Command
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError, ProtocolError, SafetyError
+from mecanum_hil.mecanum.kinematics import WHEELS, inverse
+from mecanum_hil.mecanum.protocol import Codec, Command
 
 REST = 0.3
 """[s] at zero after the drives' ramp down, before the next leg."""
@@ -156,7 +156,7 @@ class EnergyNode:
         on_stand: bool,
         codec: Codec | None = None,
     ) -> None:
-        from deploy.bus.buses import TappedBus
+        from mecanum_hil.deploy.bus.buses import TappedBus
 
         self.scenario = scenario
         self.on_stand = on_stand
@@ -318,7 +318,7 @@ def identify_energy(
     """Run the experiment's phases and fit them. ``between(on_stand)`` is called before each
     phase on a real bus (the operator puts the robot on its stand, or on the floor);
     ``simulated``: the robot the lockstep drives move (default: the scenario's own)."""
-    from deploy.bus.buses import open_bus, unique_channel
+    from mecanum_hil.deploy.bus.buses import open_bus, unique_channel
 
     if scenario.plant.on_blocks:
         raise ConfigError(
@@ -364,8 +364,8 @@ def identify_energy(
 
 
 def _lockstep(robot: config.Scenario, node: EnergyNode, channel: str) -> None:
-    from deploy.bus.buses import open_bus
-    from firmware_sim.node import FirmwareNode
+    from mecanum_hil.deploy.bus.buses import open_bus
+    from mecanum_hil.firmware_sim.node import FirmwareNode
 
     firmware_bus = open_bus("virtual", channel)
     firmware = FirmwareNode(robot, firmware_bus, noise=False)
@@ -385,7 +385,7 @@ def _lockstep(robot: config.Scenario, node: EnergyNode, channel: str) -> None:
 def _realtime(node: EnergyNode) -> None:
     import time
 
-    from deploy.pacing import paced_loop, termination_as_interrupt
+    from mecanum_hil.deploy.pacing import paced_loop, termination_as_interrupt
 
     with termination_as_interrupt():
         paced_loop(node.scenario.period, time.monotonic(), node.step)
@@ -430,7 +430,7 @@ def write_scenario(source: Path, out: Path, values: dict[str, dict[str, float]])
 
 def format_fit(result: EnergyIdentification, scenario: config.Scenario) -> str:
     """The legs, the parameters with their intervals, the keys to write."""
-    from deploy.tools.losses import CONFIDENCE, UNITS
+    from mecanum_hil.deploy.tools.losses import CONFIDENCE, UNITS
 
     fitted = result.fit
     lines = [

@@ -24,9 +24,9 @@ import can
 import numpy as np
 import yaml
 
-from mecanum import config
-from mecanum.errors import ProtocolError
-from mecanum.protocol import AxisState, Codec, Command
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ProtocolError
+from mecanum_hil.mecanum.protocol import AxisState, Codec, Command
 
 RUNNERS: dict[str, tuple[str, ...]] = {
     "realtime": ("main", "drives", "recorder"),
@@ -137,7 +137,7 @@ def drives_end(log: Path) -> str:
 
 
 def _files_whole(out: Path) -> bool:
-    from deploy.record.outputs import read_trace
+    from mecanum_hil.deploy.record.outputs import read_trace
 
     for name in ("trace.csv", "can.log"):
         path = out / name
@@ -161,7 +161,7 @@ def _files_whole(out: Path) -> bool:
 def one_case(scenario_path: Path, out: Path, runner: str, killed: str, moment: Moment) -> Outcome:
     """One run of ``runner``, its process ``killed`` with SIGKILL at ``moment`` (or as soon as
     the process exists, if later)."""
-    command = [sys.executable, "-m", "deploy", "run", str(scenario_path), "--out", str(out)]
+    command = [sys.executable, "-m", "mecanum_hil", "run", str(scenario_path), "--out", str(out)]
     env = {**os.environ, "RERUN_ANALYTICS": "false"}
     launched = time.monotonic()
     # Our own interpreter and module, arguments built here: no shell, no outside input.

@@ -45,10 +45,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from mecanum import config
-from mecanum.errors import SafetyError
-from mecanum.kinematics import WHEELS, Wheel, forward
-from mecanum.loads import static_loads, wheel_position
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import SafetyError
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel, forward
+from mecanum_hil.mecanum.loads import static_loads, wheel_position
 
 PARAMETERS = ("viscous_friction", "coulomb_friction", "rolling_resistance", "roller_bearing")
 """The loss model's fitted parameters (:class:`Losses` less the roller's rolling resistance)."""

@@ -8,10 +8,10 @@ from collections.abc import Callable
 import can
 import numpy as np
 
-from controller.node import ControllerNode, NodeState
-from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.protocol import AxisState, Codec, Command
+from mecanum_hil.controller.node import ControllerNode, NodeState
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.protocol import AxisState, Codec, Command
 
 
 def time_node_periods(

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 DOMAIN = 97
 """The bench's ROS_DOMAIN_ID (the tests take 10-99 by process: one of those, rarely at once)."""
@@ -72,7 +72,7 @@ def stalled(namespace: str) -> Iterator[int]:
 
 
 def _with_ros(scenario: config.Scenario, wait: float) -> config.Scenario:
-    from deploy.ros import with_drive_reports
+    from mecanum_hil.deploy.ros import with_drive_reports
 
     data = with_drive_reports(scenario).model_dump(mode="python")
     data["ros"]["wait_for_subscriber"] = wait
@@ -101,8 +101,8 @@ def bench_ros(
 ) -> dict[str, Any]:
     """The three variants at each of ``rates`` [Hz], ``duration`` [s] each; ``p99_ratio``:
     the stalled reader's run's p99 lateness over the run's without --ros."""
-    from deploy.ros import missing
-    from deploy.tools.bench import _at_rate, machine_load, realtime_run
+    from mecanum_hil.deploy.ros import missing
+    from mecanum_hil.deploy.tools.bench import _at_rate, machine_load, realtime_run
 
     absent = missing()
     if absent:

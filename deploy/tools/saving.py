@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from deploy.record.columns import HIL_COLUMNS
-from mecanum import config
-from mecanum.kinematics import WHEELS
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
 
 PATH_TOLERANCE = 0.010
 """[m] RMS: how far apart two runs' true paths may be and still be the same path."""
@@ -65,7 +65,7 @@ def held_dexterous(data: dict[str, Any]) -> dict[str, Any]:
 
 def lockstep(data: dict[str, Any]) -> tuple[dict[str, Any], np.ndarray]:
     """A lockstep run without noise: its summary and its trace (HIL_COLUMNS rows)."""
-    from deploy.runs.lockstep import InProcessRun
+    from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
     run = InProcessRun(config.validate({**data, "noise": None}), None, noise=False, operator=False)
     summary = run.run()

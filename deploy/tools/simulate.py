@@ -16,20 +16,20 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from controller.form import ModelForm
-from controller.naive import NaiveSwitching
-from controller.setup import build_law, build_supervisor
-from controller.supervisor import Decision, ModeController, SwitchEvent, Target
-from controller.trajectories import Reference, Sample, SigmaSchedule
-from deploy.record.columns import TRACE_COLUMNS
-from deploy.record.metrics import summarize
-from mecanum import config
-from mecanum.errors import SingularityError
-from mecanum.kinematics import inverse
-from mecanum.noise import noise_process
+from mecanum_hil.controller.form import ModelForm
+from mecanum_hil.controller.naive import NaiveSwitching
+from mecanum_hil.controller.setup import build_law, build_supervisor
+from mecanum_hil.controller.supervisor import Decision, ModeController, SwitchEvent, Target
+from mecanum_hil.controller.trajectories import Reference, Sample, SigmaSchedule
+from mecanum_hil.deploy.record.columns import TRACE_COLUMNS
+from mecanum_hil.deploy.record.metrics import summarize
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import SingularityError
+from mecanum_hil.mecanum.kinematics import inverse
+from mecanum_hil.mecanum.noise import noise_process
 
 if TYPE_CHECKING:
-    from deploy.record.outputs import RunDirectory
+    from mecanum_hil.deploy.record.outputs import RunDirectory
 
 RTOL = 1e-10
 ATOL = 1e-10
@@ -170,8 +170,8 @@ class SimulationResult:
     def write_trace_and_figure(self, directory: RunDirectory, title: str) -> None:
         """trace.csv and figure.png into the run's directory, as every offline run writes them
         (the ``simulate`` command and a campaign's runs); a trace not written is an OutputError."""
-        from deploy.record.figures import save_paper_figure
-        from deploy.record.outputs import FIGURE, OutputError
+        from mecanum_hil.deploy.record.figures import save_paper_figure
+        from mecanum_hil.deploy.record.outputs import FIGURE, OutputError
 
         writer = directory.trace_writer(TRACE_COLUMNS)
         try:

@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from deploy.bus.buses import open_bus
-from deploy.slcan.bridge import SlcanAdapterServer
-from deploy.slcan.host import SerialLineBus
-from deploy.tools.node_timing import time_node_periods
-from mecanum import config
-from mecanum.protocol import Codec, Command, frame_bits
+from mecanum_hil.deploy.bus.buses import open_bus
+from mecanum_hil.deploy.slcan.bridge import SlcanAdapterServer
+from mecanum_hil.deploy.slcan.host import SerialLineBus
+from mecanum_hil.deploy.tools.node_timing import time_node_periods
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.protocol import Codec, Command, frame_bits
 
 BITRATE = 1_000_000
 

@@ -149,7 +149,7 @@ def stressed() -> Iterator[Stressors]:
 def _floor(rate: float, seconds: float, priority: int | None, conn: Any) -> None:
     """A loop paced and scheduled like the controller's that does nothing: what the host
     itself allows."""
-    from deploy.pacing import (
+    from mecanum_hil.deploy.pacing import (
         LoopTiming,
         lock_memory,
         paced_loop,

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mecanum import config
-from mecanum.errors import CampaignError, MecanumHilError
-from mecanum.sweep import Plan
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import CampaignError, MecanumHilError
+from mecanum_hil.mecanum.sweep import Plan
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ def run_task(
     out: str | None,
 ) -> dict[str, Any]:
     """One combination, run where the scheduler put it; returns its row (never raises)."""
-    from deploy.tools.campaign_runs import execute
+    from mecanum_hil.deploy.tools.campaign_runs import execute
 
     started, cpu = time.perf_counter(), time.process_time()
     summary: dict[str, Any] | None = None
@@ -65,8 +65,8 @@ def run_task(
 
 def _warm_up() -> None:
     """Import the runners on a worker, so the first task does not carry the imports."""
-    import deploy.runs.lockstep
-    import deploy.tools.simulate  # noqa: F401
+    import mecanum_hil.deploy.runs.lockstep
+    import mecanum_hil.deploy.tools.simulate  # noqa: F401
 
 
 def _suspicious(keys: list[str], dask_scheduler: Any = None) -> int:
@@ -173,7 +173,7 @@ def run_plan(
     """Submit every combination, collect the rows as they finish (interruptible)."""
     from distributed import as_completed
 
-    from deploy.pacing import termination_as_interrupt
+    from mecanum_hil.deploy.pacing import termination_as_interrupt
 
     client = cluster.client
     client.run(_warm_up)

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from deploy.tools.compare import significant
 from docs.blocks import Block
+from mecanum_hil.deploy.tools.compare import significant
 
 Rows = list[dict[str, Any]]
 FIGURES = {
@@ -30,9 +30,9 @@ FIGURES = {
 
 def campaign(name: str, workers: int, figures: Path | None) -> tuple[Rows, list[str]]:
     """The rows of the built-in sweep ``name`` (results.csv's values), and the figure drawn."""
-    from deploy.tools import campaign as outputs
-    from deploy.tools.sweep import connect, run_plan
-    from mecanum import catalog, sweep
+    from mecanum_hil.deploy.tools import campaign as outputs
+    from mecanum_hil.deploy.tools.sweep import connect, run_plan
+    from mecanum_hil.mecanum import catalog, sweep
 
     plan = sweep.load(catalog.resolve(name, "sweep"))
     with connect(workers) as cluster:

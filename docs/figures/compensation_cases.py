@@ -20,7 +20,7 @@ from docs.blocks import Block, Outcomes
 from docs.figures.formats import mm2
 from docs.figures.simulation import shipped
 from docs.runs import Job
-from mecanum import config
+from mecanum_hil.mecanum import config
 from tests.conftest import scenario_data
 
 
@@ -137,8 +137,8 @@ def _rate_table(outcomes: Outcomes) -> str:
 
 def held_law(scenario: config.Scenario, start_of_period: bool) -> float:
     """RMS after settle [m] of the law run offline with its input held over each period."""
-    from controller.trajectories import Reference
-    from deploy.tools.simulate import SigmaSchedule, UnifiedLoop
+    from mecanum_hil.controller.trajectories import Reference
+    from mecanum_hil.deploy.tools.simulate import SigmaSchedule, UnifiedLoop
 
     reference, schedule = Reference(scenario.trajectory), SigmaSchedule(scenario.sigma)
     loop = UnifiedLoop(scenario, reference)

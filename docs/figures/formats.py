@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from deploy.tools.compare import significant
+from mecanum_hil.deploy.tools.compare import significant
 
 
 def mm(metres: float | None) -> str:

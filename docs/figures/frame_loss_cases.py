@@ -19,7 +19,7 @@ from typing import Any
 
 from docs.blocks import Block, Outcomes
 from docs.runs import Job
-from mecanum import config
+from mecanum_hil.mecanum import config
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 SEEDS = range(1, 21)

@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from deploy.record.columns import HIL_COLUMNS
-from deploy.runs.lockstep import InProcessRun
 from docs.blocks import Block
-from mecanum import config
+from mecanum_hil.deploy.record.columns import HIL_COLUMNS
+from mecanum_hil.deploy.runs.lockstep import InProcessRun
+from mecanum_hil.mecanum import config
 from tests.test_starts import CASES, merge
 
 COLUMN = {name: i for i, name in enumerate(HIL_COLUMNS)}

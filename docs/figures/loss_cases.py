@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent.parent
 sys.path.insert(0, str(ROOT))
 
 from docs.blocks import Block  # noqa: E402
-from mecanum import config  # noqa: E402
+from mecanum_hil.mecanum import config  # noqa: E402
 
 SETS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
     "Coulomb x0.5, bearing x2": ({"coulomb_friction": 0.015}, {"roller_bearing_friction": 0.30}),
@@ -39,7 +39,7 @@ BOTH: dict[str, float | None] = {"forward": 0.0, "sideways": 90.0}
 
 
 def true_parameters(robot: config.Scenario) -> dict[str, float]:
-    from deploy.tools.losses import true_bearing
+    from mecanum_hil.deploy.tools.losses import true_bearing
 
     return {
         "viscous_friction": robot.drive.viscous_friction,
@@ -52,9 +52,13 @@ def true_parameters(robot: config.Scenario) -> dict[str, float]:
 def loss_tables() -> str:
     """The recovered parameters against the true ones, and the energy the written scenario
     predicts against the true robot's, for each set."""
-    from deploy.tools.energy import energy_table, ratios
-    from deploy.tools.identify_energy import identify_energy, write_scenario, written_values
-    from deploy.tools.losses import UNITS
+    from mecanum_hil.deploy.tools.energy import energy_table, ratios
+    from mecanum_hil.deploy.tools.identify_energy import (
+        identify_energy,
+        write_scenario,
+        written_values,
+    )
+    from mecanum_hil.deploy.tools.losses import UNITS
 
     source = ROOT / "config" / "circle.yaml"
     told = config.load(source)

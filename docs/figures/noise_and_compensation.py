@@ -69,7 +69,7 @@ def _noise_table(outcomes: Outcomes) -> str:
 
 
 def _errors(outcome: Outcome) -> tuple[np.ndarray, np.ndarray]:
-    from deploy.record.metrics import position_errors
+    from mecanum_hil.deploy.record.metrics import position_errors
 
     suffix = "_true" if "x_true" in outcome.columns else ""
     return outcome.rows[:, 0], position_errors(outcome.rows, outcome.columns, suffix)
@@ -78,8 +78,8 @@ def _errors(outcome: Outcome) -> tuple[np.ndarray, np.ndarray]:
 def _noise_draw(outcomes: Outcomes, folder: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
-    from mecanum import config
-    from mecanum.noise import stationary_std
+    from mecanum_hil.mecanum import config
+    from mecanum_hil.mecanum.noise import stationary_std
 
     figure, axes = plt.subplots(3, 2, figsize=(13, 8), layout="constrained")
     for column, reading in enumerate(READINGS):

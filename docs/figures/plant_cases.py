@@ -24,10 +24,10 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent.parent
 sys.path.insert(0, str(ROOT))
 
-from deploy.runs.lockstep import InProcessRun  # noqa: E402
 from docs.blocks import Block  # noqa: E402
-from firmware_sim.mechanics.kinematic import lumped_inertia  # noqa: E402
-from mecanum import config  # noqa: E402
+from mecanum_hil.deploy.runs.lockstep import InProcessRun  # noqa: E402
+from mecanum_hil.firmware_sim.mechanics.kinematic import lumped_inertia  # noqa: E402
+from mecanum_hil.mecanum import config  # noqa: E402
 
 SCENARIOS = ("circle", "line")
 
@@ -76,7 +76,7 @@ def tracking_table() -> str:
 
 def saving_table() -> str:
     """The modes' saving on the same path (deploy/tools/saving.py)."""
-    from deploy.tools.saving import saving
+    from mecanum_hil.deploy.tools.saving import saving
 
     lines = [
         "| scenario | compared over | the schedule [J] | held dexterous [J] "
@@ -127,7 +127,7 @@ RANGE_HEADER = (
 
 def ratio_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
     """The ratio at RANGE_SPEED at the nominal parameters and over their ranges."""
-    from deploy.tools.energy_ranges import ratio_spreads
+    from mecanum_hil.deploy.tools.energy_ranges import ratio_spreads
 
     scenario = config.load(ROOT / "config" / "circle.yaml")
     lines = [
@@ -139,7 +139,7 @@ def ratio_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
 
 def saving_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
     """The circle's saving at the nominal parameters and over their ranges."""
-    from deploy.tools.energy_ranges import saving_spread
+    from mecanum_hil.deploy.tools.energy_ranges import saving_spread
 
     spread = saving_spread(config.load(ROOT / "config" / "circle.yaml"), workers)
     line = _range_line("the modes' saving, `config/circle.yaml`", spread, 1, 100.0, " %")
@@ -147,7 +147,7 @@ def saving_ranges(workers: int, figures: Path | None) -> tuple[str, list[str]]:
 
 
 def parameters_table(outcomes: Any) -> str:
-    from mecanum.robot_parameters import table
+    from mecanum_hil.mecanum.robot_parameters import table
 
     return table() + "\n"
 
@@ -190,7 +190,7 @@ def account_table() -> str:
 
 def energy_direction(workers: int, figures: Path | None) -> tuple[str, list[str]]:
     """``mecanum-hil energy config/circle.yaml``'s table; its figure against the direction."""
-    from deploy.tools.energy import (
+    from mecanum_hil.deploy.tools.energy import (
         SPEEDS,
         direction_figure,
         direction_sweep,

@@ -14,7 +14,7 @@ from typing import Any
 from docs.blocks import Block, Outcomes
 from docs.figures.formats import mm, rad_s
 from docs.runs import Job
-from mecanum import catalog, config
+from mecanum_hil.mecanum import catalog, config
 
 
 def shipped(name: str) -> dict[str, Any]:
@@ -63,8 +63,8 @@ def _table(outcomes: Outcomes) -> str:
 
 
 def _draw(outcomes: Outcomes, folder: Path) -> list[str]:
-    from deploy.record.figures import save_paper_figure
-    from deploy.tools.compare import compare_figure
+    from mecanum_hil.deploy.record.figures import save_paper_figure
+    from mecanum_hil.deploy.tools.compare import compare_figure
 
     unified, naive, circle, line = (outcomes[j] for j in _jobs(True))
     save_paper_figure(circle.columns, circle.rows, folder / "circle.png", "circle: unified law")

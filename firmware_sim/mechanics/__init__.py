@@ -21,9 +21,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from mecanum import config
-from mecanum.kinematics import WHEELS
-from mecanum.noise import VelocityDisturbance
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.noise import VelocityDisturbance
 
 TWO_PI = 2.0 * math.pi
 
@@ -101,14 +101,14 @@ motor's electrical power [W] (zero slip and roller spin in the kinematic model).
 def build(scenario: config.Scenario) -> Drivetrain:
     """The drivetrain of ``scenario.plant.model``, at the scenario's initial pose, built as the
     robot ``faults.plant`` says it is (firmware_sim/faults.py) where it says so."""
-    from firmware_sim.faults import simulated_robot
+    from mecanum_hil.firmware_sim.faults import simulated_robot
 
     scenario = simulated_robot(scenario)
     if scenario.plant.model == "kinematic":
-        from firmware_sim.mechanics.kinematic import KinematicDrivetrain
+        from mecanum_hil.firmware_sim.mechanics.kinematic import KinematicDrivetrain
 
         return KinematicDrivetrain(scenario)
-    from firmware_sim.mechanics.vehicle import Vehicle
+    from mecanum_hil.firmware_sim.mechanics.vehicle import Vehicle
 
     return Vehicle(scenario)
 

@@ -35,9 +35,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mecanum import config
-from mecanum.kinematics import WHEELS, Wheel
-from mecanum.loads import GRAVITY, static_loads, wheel_position
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.loads import GRAVITY, static_loads, wheel_position
 
 __all__ = [
     "GRAVITY", "ROLLER_AXES", "Contact", "contacts", "normal_loads", "rolling_direction",

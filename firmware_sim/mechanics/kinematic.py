@@ -21,12 +21,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from firmware_sim.electrical import MotorModel
-from firmware_sim.mechanics import TWO_PI, TorqueLaw, balance
-from mecanum import config
-from mecanum.kinematics import WHEELS, advance_pose, inverse
-from mecanum.noise import VelocityDisturbance
-from mecanum.protocol import WheelScaling
+from mecanum_hil.firmware_sim.electrical import MotorModel
+from mecanum_hil.firmware_sim.mechanics import TWO_PI, TorqueLaw, balance
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, advance_pose, inverse
+from mecanum_hil.mecanum.noise import VelocityDisturbance
+from mecanum_hil.mecanum.protocol import WheelScaling
 
 _INCOMPATIBLE = (1.0, 1.0, -1.0, -1.0)
 """Wheel speeds (FL, FR, RR, RL) of no twist: the kernel of the forward kinematics (eq. 4w)."""

@@ -29,12 +29,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from firmware_sim.electrical import COULOMB_SMOOTHING
-from firmware_sim.mechanics import TWO_PI, TorqueLaw, balance
-from firmware_sim.mechanics.contact import Contact, contacts
-from mecanum import config
-from mecanum.kinematics import WHEELS, inverse
-from mecanum.noise import VelocityDisturbance
+from mecanum_hil.firmware_sim.electrical import COULOMB_SMOOTHING
+from mecanum_hil.firmware_sim.mechanics import TWO_PI, TorqueLaw, balance
+from mecanum_hil.firmware_sim.mechanics.contact import Contact, contacts
+from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.kinematics import WHEELS, inverse
+from mecanum_hil.mecanum.noise import VelocityDisturbance
 
 
 class Vehicle:

@@ -71,7 +71,7 @@ export PATH="$vng_env/bin:$PATH" # its virtme-run must be on PATH
 # -- the project's venv, and what the guest reads from a disk instead of 9p -----------------
 make -s .venv/.installed
 # The guest sees the host's files read-only: Python's bytecode must exist before it boots.
-.venv/bin/python -m compileall -q mecanum controller firmware_sim deploy tests >/dev/null
+.venv/bin/python -m compileall -q mecanum_hil mecanum controller firmware_sim deploy tests >/dev/null
 MPLCONFIGDIR="$cache/matplotlib" .venv/bin/python -c 'import matplotlib.font_manager' 2>/dev/null
 prefix="$(.venv/bin/python -c 'import sys; print(sys.base_prefix)')"
 # Files over 9p cost a round trip each under emulation (a start-up of the stack reads

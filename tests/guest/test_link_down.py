@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from mecanum.protocol import AxisError, AxisState
+from mecanum_hil.mecanum.protocol import AxisError, AxisState
 from tests.guest.conftest import (
     HIL,
     Start,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.record.metrics import RUN_SUMMARY_KEYS
+from mecanum_hil.deploy.record.metrics import RUN_SUMMARY_KEYS
 from tests.conftest import ROOT
 from tests.guest.conftest import (
     HIL,
