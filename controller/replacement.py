@@ -1,4 +1,4 @@
-"""References given while the run goes (from ROS 2: README, "ROS 2"): a timed path and a
+"""References given while the run goes (from ROS 2: docs/ros2.md): a timed path and a
 teleop twist. The node takes one at a period boundary (``ControllerNode.replace_reference``)
 and joins it from where the robot is (controller/join.py).
 

@@ -1114,7 +1114,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     schema = commands.add_parser("schema", help="print the JSON schema of scenario files")
     schema.add_argument(
-        "--markdown", action="store_true", help="the README's key reference instead"
+        "--markdown",
+        action="store_true",
+        help="the key reference (docs/scenario-reference.md) instead",
     )
     schema.add_argument("--sweep", action="store_true", help="of sweep files instead")
     schema.set_defaults(handler=_schema)

@@ -212,7 +212,7 @@ class Trajectory(Section):
 
 
 class Gains(Section):
-    """Diagonal gains of eq. (control2), error index as corrected in the notes."""
+    """Diagonal gains of eq. (control2), error index as corrected in the paper's errata."""
 
     position_p: Pair = _field(description="L^1_1: weight of the position error [1/s^2].")
     position_d: Pair = _field(description="L^2_1: weight of the velocity error [1/s].")
@@ -417,7 +417,7 @@ class ControllerSettings(Section):
 
 
 class Supervisor(Section):
-    """Keeps the active sigma away from the singularity det A_0 = -v1 = 0 (notes, point 5)."""
+    """Keeps the active sigma off the singularity det A_0 = -v1 = 0 (paper's errata, point 5)."""
 
     min_sagittal_speed: Real = _field(
         0.4, "Energy-saving mode is activated only once |v1| reaches this [m/s].", gt=0
@@ -503,7 +503,7 @@ class Energy(Section):
 
 
 class Identification(Section):
-    """The experiment of ``mecanum-hil identify --energy`` (README, "The losses, identified").
+    """What ``mecanum-hil identify --energy`` runs (docs/plant.md, "The losses, identified").
 
     Steady motion forward, sideways, diagonally and spinning, each speed both ways, from where
     the robot stands, within a floor area centred on it; first, unless ``stand`` is false, the
@@ -554,7 +554,7 @@ class Drive(Section):
     """The motor drives (ODrive-like axes, their motors and gearboxes) and their simulation.
 
     The defaults describe an ODrive with a D6374 150 KV motor behind a 5:1 planetary gearbox
-    (README, "The simulated robot": each value's source).
+    (docs/plant.md: each value's source).
     """
 
     vel_gain: Real = _field(
@@ -639,7 +639,7 @@ class Drive(Section):
 
 
 class Plant(Section):
-    """The robot the simulated drives move (README, "The simulated robot": each value's source).
+    """The robot the simulated drives move (docs/plant.md: each value's source).
 
     ``dynamic``: a rigid body on four Mecanum wheels; the rollers roll freely along their
     rolling direction against their bearings and the floor, and grip along their axis through
@@ -776,7 +776,7 @@ DEFAULT_TWIST_COVARIANCE = (0.001, 0.001, 1e6, 1e6, 1e6, 0.01)
 
 
 class Ros(Section):
-    """The ROS 2 bridge of ``--ros`` (``pip install 'mecanum-hil[ros]'``; README, "ROS 2")."""
+    """The ROS 2 bridge of ``--ros`` (``pip install 'mecanum-hil[ros]'``; docs/ros2.md)."""
 
     node_name: str = _field(
         "mecanum_hil", "Name of the ROS 2 node.", pattern=ROS_NAME, max_length=64

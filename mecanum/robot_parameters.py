@@ -1,6 +1,6 @@
 """The default simulated robot's parameters: each one's value, range and where both come from.
 
-One record per row of the README's plant table ("The simulated robot", written from here by
+One record per row of docs/plant.md's table of the default robot (written from here by
 docs/generate.py), and the ranges ``mecanum-hil energy --ranges`` carries into the
 sideways/forward ratio and the modes' saving (deploy/tools/energy_ranges.py). A value with no
 range is a choice (the paper's geometry, a setting of the drives) or numerical, and its row
@@ -212,7 +212,7 @@ def with_value(data: dict[str, Any], key: str, value: float) -> dict[str, Any]:
 
 
 def table() -> str:
-    """The README's plant table (markdown)."""
+    """docs/plant.md's table of the default robot (markdown)."""
     lines = [
         "| parameter | key | value | range | source |",
         "|---|---|---|---|---|",

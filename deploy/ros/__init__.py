@@ -1,5 +1,5 @@
 """ROS 2 for the stack (``--ros``): the controller's state on topics, sigma, STOP, RESUME and a
-path from ROS 2 (README, "ROS 2").
+path from ROS 2 (docs/ros2.md).
 
 The control loop never touches DDS: each period it puts one small typed record
 (:data:`deploy.ros.records.RECORD_DTYPE`) into a bounded ring in shared memory, as it does for the

@@ -1,6 +1,6 @@
 """The ROS 2 process of ``--ros``: a node that publishes the records the control loop puts in its
-ring, and serves what ROS 2 asks of the controller (the topic and service table: README,
-"ROS 2").
+ring, and serves what ROS 2 asks of the controller (the topic and service table:
+docs/ros2.md).
 
 Only this process imports rclpy. Its main thread takes the ring every few milliseconds and
 publishes; an executor in a thread of its own serves the subscriptions and the services, whose

@@ -9,9 +9,9 @@ travelled (per radian turned for the spin, at the yaw rate that turns the wheels
 forward motion does). The motion is the unified law tracking a straight line in dexterous mode
 (the orientation held), from rest: the window starts once the start is over.
 
-Nothing here sets the ratio: it follows from the plant's parameters (README, "The simulated
-robot"), and on the kinematic plant, which has no floor, it is about 1. Each row carries the
-plant's own account of the window, which says where the difference went;
+Nothing here sets the ratio: it follows from the plant's parameters (docs/plant.md), and on
+the kinematic plant, which has no floor, it is about 1. Each row carries the plant's own
+account of the window, which says where the difference went;
 deploy/tools/energy_ranges.py carries the parameters' ranges into the ratio.
 """
 
