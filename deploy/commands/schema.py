@@ -12,7 +12,9 @@ from mecanum_hil.mecanum import config
 def add_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser("schema", help="print the JSON schema of scenario files")
     parser.add_argument(
-        "--markdown", action="store_true", help="the README's key reference instead"
+        "--markdown",
+        action="store_true",
+        help="the key reference (docs/scenario-reference.md) instead",
     )
     parser.add_argument("--sweep", action="store_true", help="of sweep files instead")
     parser.set_defaults(handler=run)
