@@ -10,7 +10,6 @@ says so.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 
 @dataclass(frozen=True)
@@ -203,12 +202,6 @@ PARAMETERS: tuple[Parameter, ...] = (
 def ranges() -> tuple[Range, ...]:
     """Every key's range, in the table's order."""
     return tuple(r for parameter in PARAMETERS for r in parameter.ranges)
-
-
-def with_value(data: dict[str, Any], key: str, value: float) -> dict[str, Any]:
-    """Scenario ``data`` (its JSON form) with the dotted ``key`` set to ``value``."""
-    section, name = key.split(".")
-    return {**data, section: {**data[section], name: value}}
 
 
 def table() -> str:

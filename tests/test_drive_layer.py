@@ -23,6 +23,9 @@ CONTROL_MODE = endpoints.FIRMWARE_0_6_10[endpoints.CONTROL_MODE].id
 
 
 def scenario(duration=4.0, **sections):
+    """A short run without the torque check: a drive that stops following fights the others'
+    torques too, and the check that names the drive is the one these tests are about."""
+    sections["controller"] = {"torque_check": "off", **sections.get("controller", {})}
     data = scenario_data(duration=duration, settle_time=1.0, sigma={"initial": 1, "switches": []})
     for key, value in sections.items():
         data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value

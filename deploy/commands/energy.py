@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(rows))
     result = as_json(rows)
     progress("the modes' saving (the schedule against the run held dexterous)")
-    result["saving"] = saving_line(saving(scenario.model_dump(mode="json")), name)
+    result["saving"] = saving_line(saving(scenario), name)
     print(result["saving"])
     if args.ranges:
         result["ranges"] = _ranges(scenario, rows, args.workers, progress)

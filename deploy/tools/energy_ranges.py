@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mecanum_hil.mecanum import config
-from mecanum_hil.mecanum.robot_parameters import Range, ranges, with_value
+from mecanum_hil.mecanum.robot_parameters import Range, ranges
 
 BOTH: dict[str, float | None] = {"forward": 0.0, "sideways": 90.0}
 
@@ -60,12 +60,17 @@ class Spread:
         return f"{f(self.nominal)}{unit} ({f(self.low)} to {f(self.high)}{unit}; {deciding})"
 
 
+def with_value(scenario: config.Scenario, key: str, value: float) -> config.Scenario:
+    """``scenario`` with the dotted ``key`` set to ``value``."""
+    return config.override(scenario, {key: value}, "ranges")
+
+
 def variants(
-    base: dict[str, Any], keys: Sequence[Range], one_sided: bool = False
-) -> list[tuple[str, str, dict[str, Any]]]:
-    """(key, end, data) for the nominal run and each key at each end of its range (at its
+    base: config.Scenario, keys: Sequence[Range], one_sided: bool = False
+) -> list[tuple[str, str, config.Scenario]]:
+    """(key, end, scenario) for the nominal run and each key at each end of its range (at its
     high end only, ``one_sided``)."""
-    out: list[tuple[str, str, dict[str, Any]]] = [("", "nominal", base)]
+    out: list[tuple[str, str, config.Scenario]] = [("", "nominal", base)]
     for r in keys:
         if not one_sided:
             out.append((r.key, "low", with_value(base, r.key, r.low)))
@@ -73,39 +78,39 @@ def variants(
     return out
 
 
-def _nominal(data: dict[str, Any], key: str) -> float:
+def _nominal(scenario: config.Scenario, key: str) -> float:
     section, name = key.split(".")
-    return float(config.validate(data).model_dump()[section][name])
+    return float(getattr(getattr(scenario, section), name))
 
 
-def _ratio_job(job: tuple[dict[str, Any], float]) -> float:
+def _ratio_job(job: tuple[config.Scenario, float]) -> float:
     from mecanum_hil.deploy.tools.energy import energy_table, ratios
 
-    data, speed = job
-    rows = energy_table(config.validate(data, "energy"), [speed], BOTH)
+    scenario, speed = job
+    rows = energy_table(scenario, [speed], BOTH)
     if any(row.stop_reason for row in rows):
         return math.nan
     return ratios(rows)[speed]
 
 
-def _saving_job(data: dict[str, Any]) -> float:
+def _saving_job(scenario: config.Scenario) -> float:
     from mecanum_hil.deploy.tools.saving import saving
 
-    return saving(data).share
+    return saving(scenario).share
 
 
 def _spreads(
     name: Callable[[Any], str],
     cases: Sequence[Any],
     job: Callable[[Any], float],
-    base: dict[str, Any],
-    with_case: Callable[[dict[str, Any], Any], Any],
+    base: config.Scenario,
+    with_case: Callable[[config.Scenario, Any], Any],
     workers: int,
     one_sided: bool = False,
 ) -> list[Spread]:
     keys = [r for r in ranges() if r.energy]
     runs = variants(base, keys, one_sided)
-    jobs = [with_case(data, case) for case in cases for _, _, data in runs]
+    jobs = [with_case(varied, case) for case in cases for _, _, varied in runs]
     values = _map(job, jobs, workers)
     corners = []
     all_effects = []
@@ -123,10 +128,10 @@ def _spreads(
             effects.append(Effect(r.key, low, high))
         all_effects.append((mine[0], tuple(effects)))
         for lowest in (True, False):
-            data = base
+            corner = base
             for r, e in zip(keys, effects, strict=True):
-                data = with_value(data, r.key, _end(r, e, lowest))
-            corners.append(with_case(data, case))
+                corner = with_value(corner, r.key, _end(r, e, lowest))
+            corners.append(with_case(corner, case))
     corner_values = _map(job, corners, workers)
     return [
         Spread(name(case), nominal, effects, corner_values[2 * c], corner_values[2 * c + 1])
@@ -153,8 +158,8 @@ def ratio_spreads(base: config.Scenario, speeds: Sequence[float], workers: int =
         lambda speed: f"{speed:g} m/s",
         speeds,
         _ratio_job,
-        base.model_dump(mode="json"),
-        lambda data, speed: (data, speed),
+        base,
+        lambda scenario, speed: (scenario, speed),
         workers,
     )
 
@@ -165,8 +170,8 @@ def saving_spread(scenario: config.Scenario, workers: int = 1) -> Spread:
         lambda _: "saving",
         [None],
         _saving_job,
-        scenario.model_dump(mode="json"),
-        lambda data, _: data,
+        scenario,
+        lambda case, _: case,
         workers,
         one_sided=True,
     )[0]

@@ -34,13 +34,14 @@ def scenario_for(
     ``seconds`` where given; the operator's channel off."""
     if seconds is not None:
         scenario = config.shortened(scenario, seconds)
-    data = scenario.model_dump(mode="python")
-    data["plant"]["model"] = model
-    data["operator"]["enabled"] = False
-    if data["noise"] is not None:
-        data["noise"]["seed"] = seed
-    data["robot"]["imu"] = {"seed": seed} if imu else None
-    return config.validate(data)
+    changes: dict[str, object] = {
+        "plant.model": model,
+        "operator.enabled": False,
+        "robot.imu": {"seed": seed} if imu else None,
+    }
+    if scenario.noise is not None:
+        changes["noise.seed"] = seed
+    return config.override(scenario, changes, "false-alarms")
 
 
 def margins(scenario: config.Scenario, summary: dict[str, Any], run: Any) -> dict[str, float]:

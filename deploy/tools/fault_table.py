@@ -163,15 +163,14 @@ def on_the_path(scenario: config.Scenario) -> config.Scenario:
 
     sample = Reference(scenario.trajectory)(0.0)
     vx, vy = float(sample.x[1]), float(sample.y[1])
-    data = scenario.model_dump(mode="python")
-    data["initial_state"] = {
+    start = {
         "x": float(sample.x[0]),
         "y": float(sample.y[0]),
         "theta": math.atan2(vy, vx),
         "v1": math.hypot(vx, vy),
         "v2": 0.0,
     }
-    return config.validate(data)
+    return config.override(scenario, {"initial_state": start}, "faults")
 
 
 def detection_cases(scenario: config.Scenario) -> dict[str, FaultCase]:
@@ -236,13 +235,14 @@ class Detection:
 def _with_faults(
     scenario: config.Scenario, faults: dict[str, object] | None, seed: int, imu: bool
 ) -> config.Scenario:
-    data = scenario.model_dump(mode="python")
-    data["faults"] = None if faults is None else {"seed": seed, **faults}
-    data["operator"]["enabled"] = False
-    data["robot"]["imu"] = {"seed": seed} if imu else None
-    if data["noise"] is not None:
-        data["noise"]["seed"] = seed
-    return config.Scenario.model_validate(data)
+    changes: dict[str, object] = {
+        "faults": None if faults is None else {"seed": seed, **faults},
+        "operator.enabled": False,
+        "robot.imu": {"seed": seed} if imu else None,
+    }
+    if scenario.noise is not None:
+        changes["noise.seed"] = seed
+    return config.override(scenario, changes, "faults")
 
 
 def _trace(scenario: config.Scenario) -> tuple[dict[str, Any], np.ndarray, tuple[float, float]]:

@@ -74,9 +74,7 @@ def stalled(namespace: str) -> Iterator[int]:
 def _with_ros(scenario: config.Scenario, wait: float) -> config.Scenario:
     from mecanum_hil.deploy.ros import with_drive_reports
 
-    data = with_drive_reports(scenario).model_dump(mode="python")
-    data["ros"]["wait_for_subscriber"] = wait
-    return config.Scenario.model_validate(data)
+    return config.override(with_drive_reports(scenario), {"ros.wait_for_subscriber": wait}, "bench")
 
 
 def _figures(summary: dict[str, Any]) -> dict[str, Any]:

@@ -58,16 +58,17 @@ class Saving:
         return 1.0 - self.scheduled / self.held if self.reported and self.held > 0 else math.nan
 
 
-def held_dexterous(data: dict[str, Any]) -> dict[str, Any]:
-    """Scenario ``data`` (JSON form) held in dexterous mode throughout."""
-    return {**data, "sigma": {"initial": 1, "switches": []}}
+def held_dexterous(scenario: config.Scenario) -> config.Scenario:
+    """``scenario`` held in dexterous mode throughout."""
+    return config.override(scenario, {"sigma": {"initial": 1, "switches": []}}, "saving")
 
 
-def lockstep(data: dict[str, Any]) -> tuple[dict[str, Any], np.ndarray]:
+def lockstep(scenario: config.Scenario) -> tuple[dict[str, Any], np.ndarray]:
     """A lockstep run without noise: its summary and its trace (HIL_COLUMNS rows)."""
     from mecanum_hil.deploy.runs.lockstep import InProcessRun
 
-    run = InProcessRun(config.validate({**data, "noise": None}), None, noise=False, operator=False)
+    quiet = config.override(scenario, {"noise": None}, "saving")
+    run = InProcessRun(quiet, None, noise=False, operator=False)
     summary = run.run()
     return summary, np.array(run.rows)
 
@@ -104,16 +105,15 @@ def same_path_span(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, b
     return float(t[lo]), float(t[hi - 1]), float(np.sqrt(np.mean(span**2))), False
 
 
-def saving(data: dict[str, Any]) -> Saving:
-    """Scenario ``data``'s saving on the same path (a held-dexterous run the slip guard stopped
-    is run again without it: the guard's stop is the answer on a robot, the energy needs the
+def saving(scenario: config.Scenario) -> Saving:
+    """``scenario``'s saving on the same path (a held-dexterous run the slip guard stopped is
+    run again without it: the guard's stop is the answer on a robot, the energy needs the
     run)."""
-    _, scheduled = lockstep(data)
-    summary, held = lockstep(held_dexterous(data))
+    _, scheduled = lockstep(scenario)
+    summary, held = lockstep(held_dexterous(scenario))
     stop = summary["stop_reason"]
     if stop is not None:
-        unguarded = held_dexterous(data)
-        unguarded["controller"] = {**data["controller"], "slip_limit": None}
+        unguarded = config.override(held_dexterous(scenario), {"controller.slip_limit": None})
         _, held = lockstep(unguarded)
     start, end, apart, whole = same_path_span(scheduled, held)
     return Saving(

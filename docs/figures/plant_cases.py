@@ -84,7 +84,7 @@ def saving_table() -> str:
         "|---|---|---|---|---|---|",
     ]
     for name in SCENARIOS:
-        s = saving(shipped(name))
+        s = saving(config.load(ROOT / "config" / f"{name}.yaml"))
         stopped = (
             f"; held dexterous, the slip guard stopped it ({s.held_stop.split(':')[0]}): "
             "run again with `slip_limit: null`"
