@@ -6,7 +6,7 @@
 #   - start 1.8 m off the path, at rest (a robot with mass starts still), heading where the
 #     path goes, so the transient shows and stays within what the floor gives;
 #   - the robot's geometry: r = 0.05 m, lx + ly = 0.35 m (as in the notes), on the dynamic
-#     plant's default robot (README, "The simulated robot");
+#     plant's default robot (docs/plant.md);
 #   - energy-saving mode is activated once its yaw rate stays under 1 rad/s: a faster turn,
 #     asked of a robot at speed, asks the rollers for more grip than the floor has.
 duration: 60.0

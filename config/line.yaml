@@ -4,8 +4,9 @@
 #   - the obstacle is passed at t = 24-34 s;
 #   - the robot starts 2.9 m from the line's start, at rest, heading along the line;
 #   - the desired speed is 0.354 m/s, so the supervisor's thresholds are set below it, and
-#     energy-saving mode is activated once its yaw rate stays under 1 rad/s (README, circle.yaml);
-#   - the dynamic plant's default robot (README, "The simulated robot").
+#     energy-saving mode is activated once its yaw rate stays under 1 rad/s (docs/modes.md,
+#     circle.yaml);
+#   - the dynamic plant's default robot (docs/plant.md).
 duration: 60.0
 settle_time: 20.0
 robot:
