@@ -31,6 +31,7 @@ from mecanum_hil.controller.drive_bank import DriveBank
 from mecanum_hil.controller.monitor import fault
 from mecanum_hil.controller.shutdown import Shutdown
 from mecanum_hil.controller.startup import Startup
+from mecanum_hil.deploy.tools.experiment import SimulatedClock, in_lockstep, in_real_time
 from mecanum_hil.deploy.tools.identification import (
     FIT_EVALUATIONS,
     DriveEstimate,
@@ -230,7 +231,7 @@ def identify(
         if lockstep:
             _lockstep(scenario, node, channel, firmware_setup)
         else:
-            _realtime(node)
+            in_real_time(node, 1.0 / RATE_HZ)
     except BaseException as exc:
         node.abort(f"error: {exc}")
         raise
@@ -251,33 +252,14 @@ def _lockstep(
     from mecanum_hil.deploy.bus.faults import wrap as wrap_faults
     from mecanum_hil.firmware_sim.node import FirmwareNode
 
-    clock = {"t": 0.0}
+    clock = SimulatedClock()
     faults = scenario.faults
-    node.bus = wrap_faults(node.bus, faults, lambda: clock["t"], "controller")
-    firmware_bus = wrap_faults(open_bus("virtual", channel), faults, lambda: clock["t"], "firmware")
+    node.bus = wrap_faults(node.bus, faults, clock, "controller")
+    firmware_bus = wrap_faults(open_bus("virtual", channel), faults, clock, "firmware")
     firmware = FirmwareNode(scenario, firmware_bus, noise=False)
     if firmware_setup is not None:
         firmware_setup(firmware)
-    period = 1.0 / RATE_HZ
-    k = 0
-    try:
-        while True:
-            t = clock["t"] = k * period
-            firmware.step(t)
-            if not node.step(t):
-                break
-            k += 1
-    finally:
-        firmware_bus.shutdown()
-
-
-def _realtime(node: IdentifyNode) -> None:
-    import time
-
-    from mecanum_hil.deploy.pacing import paced_loop, termination_as_interrupt
-
-    with termination_as_interrupt():
-        paced_loop(1.0 / RATE_HZ, time.monotonic(), node.step)
+    in_lockstep(node, firmware, firmware_bus, 1.0 / RATE_HZ, clock)
 
 
 def format_estimates(result: Identification, scenario: config.Scenario) -> str:

@@ -29,6 +29,7 @@ from mecanum_hil.controller.drive_bank import DriveBank
 from mecanum_hil.controller.monitor import fault
 from mecanum_hil.controller.shutdown import Shutdown
 from mecanum_hil.controller.startup import Startup
+from mecanum_hil.deploy.tools.experiment import in_lockstep, in_real_time
 from mecanum_hil.deploy.tools.losses import (
     Leg,
     LossFit,
@@ -350,7 +351,7 @@ def identify_energy(
                     robot = robot.model_copy(update={"plant": plant})
                 _lockstep(robot, node, phase_channel)
             else:
-                _realtime(node)
+                in_real_time(node, scenario.period)
         except BaseException as exc:
             node.abort(f"error: {exc}")
             raise
@@ -369,26 +370,7 @@ def _lockstep(robot: config.Scenario, node: EnergyNode, channel: str) -> None:
 
     firmware_bus = open_bus("virtual", channel)
     firmware = FirmwareNode(robot, firmware_bus, noise=False)
-    period = node.scenario.period
-    k = 0
-    try:
-        while True:
-            t = k * period
-            firmware.step(t)
-            if not node.step(t):
-                break
-            k += 1
-    finally:
-        firmware_bus.shutdown()
-
-
-def _realtime(node: EnergyNode) -> None:
-    import time
-
-    from mecanum_hil.deploy.pacing import paced_loop, termination_as_interrupt
-
-    with termination_as_interrupt():
-        paced_loop(node.scenario.period, time.monotonic(), node.step)
+    in_lockstep(node, firmware, firmware_bus, node.scenario.period)
 
 
 def written_values(result: LossFit, scenario: config.Scenario) -> dict[str, dict[str, float]]:
