@@ -17,20 +17,6 @@ from __future__ import annotations
 
 from mecanum_hil.mecanum.protocol import AxisError, AxisState, ProcedureResult
 
-CALIBRATIONS = frozenset(
-    {
-        AxisState.FULL_CALIBRATION_SEQUENCE,
-        AxisState.MOTOR_CALIBRATION,
-        AxisState.ENCODER_INDEX_SEARCH,
-        AxisState.ENCODER_OFFSET_CALIBRATION,
-        AxisState.LOCKIN_SPIN,
-        AxisState.ENCODER_DIR_FIND,
-        AxisState.ENCODER_HALL_POLARITY_CALIBRATION,
-        AxisState.ENCODER_HALL_PHASE_CALIBRATION,
-        AxisState.ANTICOGGING_CALIBRATION,
-    }
-)
-"""Procedures that take ``calibration_time``; HOMING takes ``homing_time``."""
 _VALID = frozenset(int(s) for s in AxisState)
 
 

@@ -85,8 +85,6 @@ FIRMWARE_0_6_10 = EndpointTable(
 """From ODrive's flat_endpoints.json of firmware 0.6.10, hardware 6.2.0: the entries the stack
 uses (the controller's configuration check) and the simulated drive serves."""
 
-_FORMATS = {"bool": "<I", "uint8": "<I", "uint16": "<I", "uint32": "<I", "int32": "<i"}
-
 
 def encode(endpoint: Endpoint, value: float) -> int:
     """The Value field [u32] that carries ``value`` for ``endpoint``."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 _HEADER_BYTES = 64
-_WRITTEN, _READ, _LOST, _CLOSED = range(4)
+_WRITTEN, _READ, _LOST = range(3)  # the header: the counters, in uint64 slots
 FRAME_DTYPE = np.dtype([("t", "f8"), ("id", "u4"), ("flags", "u2"), ("dlc", "u2"), ("data", "V8")])
 """A classical CAN frame: time [s], arbitration ID, FLAG_* bits, DLC, up to 8 data bytes."""
 FLAG_RX, FLAG_REMOTE, FLAG_EXTENDED, FLAG_ERROR = 1, 2, 4, 8
@@ -79,14 +79,6 @@ class SharedRing:
     @property
     def lost(self) -> int:
         return int(self._header[_LOST])
-
-    @property
-    def closed(self) -> bool:
-        return bool(self._header[_CLOSED])
-
-    def close_for_writing(self) -> None:
-        """Tell the consumer that nothing more will come."""
-        self._header[_CLOSED] = 1
 
     def release(self) -> None:
         """Detach (and, for the creator, free) the shared block."""

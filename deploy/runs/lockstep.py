@@ -21,7 +21,7 @@ from mecanum_hil.deploy.bus.buses import Tap, unique_channel
 from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
 from mecanum_hil.deploy.bus.faults import DriveSnapshot, NodeFaults
 from mecanum_hil.deploy.lifetime import uninterrupted
-from mecanum_hil.deploy.pacing import Terminated, termination_as_interrupt
+from mecanum_hil.deploy.pacing import signal_name, termination_as_interrupt
 from mecanum_hil.deploy.record.columns import HIL_COLUMNS, hil_row
 from mecanum_hil.deploy.record.outputs import (
     BackgroundWriter,
@@ -278,8 +278,7 @@ class InProcessRun:
     def _stop_for(self, exc: BaseException) -> None:
         """The stop an interruption or an error calls for; its row goes to the trace."""
         if isinstance(exc, KeyboardInterrupt):
-            name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-            reason = f"interrupted by {name}"
+            reason = f"interrupted by {signal_name(exc)}"
         else:
             reason = f"error: {exc}"
             self.error = str(exc)

@@ -37,6 +37,7 @@ from mecanum_hil.deploy.pacing import (
     quiet_collector,
     request_short_slice,
     restore_priority,
+    signal_name,
     termination_as_interrupt,
     use_realtime_priority,
 )
@@ -235,7 +236,7 @@ class RealtimeController:
                         cause = self.recorder_death.cause
                         self._stop_for(f"{cause} at t={self.t:.2f} s", announce=False)
                 except KeyboardInterrupt as exc:
-                    self.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+                    self.interrupted = signal_name(exc)
                     self._stop_for(f"interrupted by {self.interrupted}")
                 except BaseException as exc:
                     self._stop_for(f"error: {exc}", announce=False)  # the caller reports it

@@ -30,7 +30,7 @@ from mecanum_hil.deploy.bus.buses import LoopbackServer, open_bus
 from mecanum_hil.deploy.bus.buslog import CAN_LOG, BusLog
 from mecanum_hil.deploy.bus.faults import SETTLE_AFTER_STOP
 from mecanum_hil.deploy.lifetime import HeldSignals, start_child, uninterrupted
-from mecanum_hil.deploy.pacing import Terminated
+from mecanum_hil.deploy.pacing import Terminated, signal_name
 from mecanum_hil.deploy.record.columns import HIL_COLUMNS, NODE_COLUMNS, hil_rows
 from mecanum_hil.deploy.record.outputs import RunDirectory, output_failed, read_trace
 from mecanum_hil.deploy.record.recorder import whole_lines
@@ -201,8 +201,7 @@ class ProcessesRun:
             _controller_failed(self.session, end, code)
         if interrupted is not None and not self.out.file(CONTROLLER_SUMMARY).is_file():
             # Interrupted before the controller ran: its summary says so, not a completed run.
-            name = "SIGTERM" if isinstance(interrupted, Terminated) else "SIGINT"
-            figures = not_started(f"interrupted by {name}")
+            figures = not_started(f"interrupted by {signal_name(interrupted)}")
             end = RunEnd(end.wall, end.pids, end.bus_bits, died, figures)
         with uninterrupted():
             summary = merge(self.session, end)
@@ -422,11 +421,10 @@ class RealtimeRun:
     def _startup_summary(self, started: float, drives: DrivesProcess) -> None:
         """summary.json of a run that ended in its start-up, before any drive was commanded
         (a disk that cannot take it is logged: the command reports what ended it)."""
-        if self.failure is not None:
-            reason = f"error: {self.failure}"
+        if self.failure is None and self.interrupted is not None:
+            reason = f"interrupted by {signal_name(self.interrupted)}"
         else:
-            name = "SIGTERM" if isinstance(self.interrupted, Terminated) else "SIGINT"
-            reason = f"interrupted by {name}"
+            reason = f"error: {self.failure}"
         figures = not_started(reason, stop_time=0.0)  # bus_bits 0: nothing was sent
         end = RunEnd(
             time.perf_counter() - started, {"controller": os.getpid(), "firmware": drives.pid},
