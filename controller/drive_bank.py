@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import can
@@ -133,6 +133,10 @@ class Counters:
     another host), by message."""
 
 
+_Handler = Callable[[DriveView, Command, Mapping[str, float], float], None]
+"""What drain hands a drive's frame to: (drive, message, signals, host time [s])."""
+
+
 def configuration(scenario: config.Scenario) -> dict[str, float]:
     """What each drive must read back before it is commanded: endpoint path -> value."""
     drive = scenario.drive
@@ -167,13 +171,7 @@ class DriveBank:
         self.codec = codec or Codec()
         self.counters = counters or Counters()
         robot = scenario.robot
-        scaling = WheelScaling.of(robot)
-        self.drives = {robot.node_id(w): DriveView(robot.node_id(w)) for w in WHEELS}
-        self.wheel_of: dict[int, Wheel] = {robot.node_id(w): w for w in WHEELS}
-        self.feedback = [(self.drives[robot.node_id(w)], scaling.to_wheel(w, 1.0)) for w in WHEELS]
-        """(drive, wheel [rad] per motor [rev]) in wheel order."""
-        self.targets = [(robot.node_id(w), scaling.to_motor(w, 1.0)) for w in WHEELS]
-        """(node ID, motor [rev/s] per wheel [rad/s]) in wheel order."""
+        self._init_wheels(robot)
         self.speed_bound = 2.0 * scenario.drive.vel_limit
         """The fastest encoder velocity a drive can report [rev/s]; beyond it a frame is damaged."""
         self.current_bound = 2.0 * scenario.drive.current_limit
@@ -182,21 +180,8 @@ class DriveBank:
         self.period = scenario.period
         self._send_timeout = SEND_WAIT * self.period
         """[s] How long one send may wait for room in the interface's transmit queue."""
-        # Only the robot's drives' frames reach the bank (in the kernel, on SocketCAN): another
-        # device's traffic on the same bus, however much, costs the loop nothing.
         self._now = 0.0
-        filters = node_filters(self.drives)
-        self.imu: ImuView | None = None
-        """What the body IMU last sent, when the robot has one."""
-        self._imu_codec: ImuCodec | None = None
-        if robot.imu is not None:
-            self.imu, self._imu_codec = ImuView(), ImuCodec()
-            filters.append(
-                can.typechecking.CanFilter(
-                    can_id=self._imu_codec.can_id, can_mask=0x1FFFFFFF, extended=True
-                )
-            )
-        bus.set_filters(filters)
+        self._init_filters(robot)
         self.commanded = False
         """Whether this host has sent the drives a command: a stop before it has nothing to undo,
         and a host command on the bus before it is another host's."""
@@ -216,6 +201,47 @@ class DriveBank:
         self.reconfigured: Counter[str] = Counter()
         """Wheel -> how often start-up sent its configuration again (a frame lost, or the
         drive read back another configuration)."""
+        self._handlers = self._frame_handlers()
+
+    def _init_wheels(self, robot: config.Robot) -> None:
+        """Each wheel's drive, node ID and scaling, in wheel order."""
+        scaling = WheelScaling.of(robot)
+        self.drives = {robot.node_id(w): DriveView(robot.node_id(w)) for w in WHEELS}
+        self.wheel_of: dict[int, Wheel] = {robot.node_id(w): w for w in WHEELS}
+        self.feedback = [(self.drives[robot.node_id(w)], scaling.to_wheel(w, 1.0)) for w in WHEELS]
+        """(drive, wheel [rad] per motor [rev]) in wheel order."""
+        self.targets = [(robot.node_id(w), scaling.to_motor(w, 1.0)) for w in WHEELS]
+        """(node ID, motor [rev/s] per wheel [rad/s]) in wheel order."""
+
+    def _init_filters(self, robot: config.Robot) -> None:
+        """The bus's filters: the drives' frames, and the body IMU's when the robot has one."""
+        # Only the robot's drives' frames reach the bank (in the kernel, on SocketCAN): another
+        # device's traffic on the same bus, however much, costs the loop nothing.
+        filters = node_filters(self.drives)
+        self.imu: ImuView | None = None
+        """What the body IMU last sent, when the robot has one."""
+        self._imu_codec: ImuCodec | None = None
+        if robot.imu is not None:
+            self.imu, self._imu_codec = ImuView(), ImuCodec()
+            filters.append(
+                can.typechecking.CanFilter(
+                    can_id=self._imu_codec.can_id, can_mask=0x1FFFFFFF, extended=True
+                )
+            )
+        self.bus.set_filters(filters)
+
+    def _frame_handlers(self) -> dict[Command, _Handler]:
+        """What handles each message a drive sends; any other is foreign (``_on_foreign``)."""
+        return {
+            _ENCODER_ESTIMATES: self._on_encoder,
+            _HEARTBEAT: self._on_heartbeat,
+            _POWERS: self._on_power,
+            _BUS_VOLTAGE_CURRENT: self._on_power,
+            _IQ: self._on_iq,
+            _TEMPERATURE: self._on_temperature,
+            _TXSDO: self._on_sdo,
+            _VERSION: self._on_version,
+        }
 
     def _imu_frame(self, message: can.Message) -> bool:
         """Take the body IMU's frame (a malformed one counted); False for any other."""
@@ -243,7 +269,7 @@ class DriveBank:
     # -- receiving -------------------------------------------------------------------------
     def drain(self, t: float) -> None:
         """Handle every waiting frame at host time t [s]."""
-        drives, counters, gaps = self.drives, self.counters, self.recording_encoder_gaps
+        drives, counters, handlers = self.drives, self.counters, self._handlers
         other = self._imu_frame if self.imu is not None else None
         self._now = t
         for node, command, signals, remote, _ in pending_frames(
@@ -252,99 +278,140 @@ class DriveBank:
             drive = drives.get(node)
             if drive is None:
                 counters.bad_frames["unexpected_node"] += 1
-                continue
-            if remote:
+            elif remote:
                 counters.foreign_frames[_FOREIGN_KIND[command] + "_request"] += 1
-                continue
-            if command is _ENCODER_ESTIMATES:
-                position = signals["Pos_Estimate"]
-                velocity = signals["Vel_Estimate"]
-                plausible = self._plausible(drive, t, position, velocity)
-                # A damaged frame can read near 0 once; a restarted drive counts on from there:
-                # the next frame tells which
-                candidate = drive.restart_candidate
-                if candidate is not None:
-                    drive.restart_candidate = None
-                    if self._follows(candidate, t, position, velocity):
-                        self._rebooted(drive, t, "its position counted again from 0")
-                    else:
-                        counters.bad_frames["implausible"] += 1
-                elif not plausible and self._restarted(drive, t, position, velocity):
-                    drive.restart_candidate = (t, position)
-                    continue
-                if drive.rebooted_at is not None:  # counted from 0 now: the speed alone is used
-                    if abs(velocity) <= self.speed_bound:
-                        drive.encoder_at, drive.velocity = t, velocity
-                    continue
-                if not plausible:
-                    counters.bad_frames["implausible"] += 1
-                    continue
-                if gaps and drive.encoder_at is not None and t > drive.encoder_at:
-                    gap = t - drive.encoder_at
-                    drive.encoder_gaps += 1
-                    if drive.encoder_period is None or gap < drive.encoder_period:
-                        drive.encoder_period = gap
-                drive.encoder_at = t
-                drive.position = position
-                drive.velocity = velocity
-                self.encoder_check.sample(node, t, position, velocity, drive.command)
-            elif command is _HEARTBEAT:
-                state = int(signals["Axis_State"])
-                if state not in KNOWN_AXIS_STATES:
-                    counters.bad_frames["implausible"] += 1
-                    continue
-                errors = int(signals["Axis_Error"])
-                was_armed = drive.state == _CLOSED_LOOP and self.commanded
-                if was_armed and state == _IDLE and not errors and not drive.idle_requested:
-                    self._rebooted(drive, t, "its heartbeat IDLE without an error, not asked to")
-                drive.heartbeat_at = t
-                drive.state = state
-                drive.errors = errors
-                faulty = bool(drive.errors) or state != _CLOSED_LOOP
-                drive.fault_reports = drive.fault_reports + 1 if faulty else 0
-            elif command is _POWERS or command is _BUS_VOLTAGE_CURRENT:
-                if command is _BUS_VOLTAGE_CURRENT:
-                    drive.bus_voltage = signals["Bus_Voltage"]
-                if not self.energy.measure(drive, command, signals, t):
-                    counters.foreign_frames[_FOREIGN_KIND[command]] += 1
-            elif command is _IQ:  # the joint's effort (--ros), the torque check's torque
-                iq = signals["Iq_Measured"]
-                if not abs(iq) <= self.current_bound:  # NaN too: a damaged frame
-                    counters.bad_frames["implausible"] += 1
-                    continue
-                drive.iq_at, drive.iq = t, iq
-            elif command is _TEMPERATURE:  # the drive's diagnostics (--ros)
-                drive.temperature_at = t
-                drive.fet_temperature = signals["FET_Temperature"]
-                drive.motor_temperature = signals["Motor_Temperature"]
-            elif command is _TXSDO:
-                endpoint_id = int(signals["Endpoint_ID"])
-                drive.sdo[endpoint_id] = (t, int(signals["Value"]))
-                asked = drive.sdo_asked.pop(endpoint_id, None)
-                if asked is not None and (drive.round_trip is None or t - asked < drive.round_trip):
-                    drive.round_trip = t - asked
-                if endpoint_id in self.expected:
-                    drive.confirmed = self._confirmed(drive)
-                else:
-                    counters.foreign_frames["txsdo"] += 1
-            elif command is _VERSION and node in self.awaiting_version:
-                self.awaiting_version.discard(node)
-                drive.version = (
-                    (
-                        int(signals["Fw_Version_Major"]),
-                        int(signals["Fw_Version_Minor"]),
-                        int(signals["Fw_Version_Revision"]),
-                    ),
-                    (
-                        int(signals["Hw_Version_Major"]),
-                        int(signals["Hw_Version_Minor"]),
-                        int(signals["Hw_Version_Variant"]),
-                    ),
-                )
-            else:  # replies other tools asked for, or commands from another host
-                counters.foreign_frames[_FOREIGN_KIND[command]] += 1
-                if not self.commanded and command in HOST_COMMANDS:
-                    self.other_host.setdefault(node, command)
+            else:
+                handlers.get(command, self._on_foreign)(drive, command, signals, t)
+
+    def _on_encoder(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Get_Encoder_Estimates: a restart told from a damaged frame, then the estimate taken."""
+        position = signals["Pos_Estimate"]
+        velocity = signals["Vel_Estimate"]
+        plausible = self._plausible(drive, t, position, velocity)
+        # A damaged frame can read near 0 once; a restarted drive counts on from there:
+        # the next frame tells which
+        candidate = drive.restart_candidate
+        if candidate is not None:
+            drive.restart_candidate = None
+            if self._follows(candidate, t, position, velocity):
+                self._rebooted(drive, t, "its position counted again from 0")
+            else:
+                self.counters.bad_frames["implausible"] += 1
+        elif not plausible and self._restarted(drive, t, position, velocity):
+            drive.restart_candidate = (t, position)
+            return
+        if drive.rebooted_at is not None:  # counted from 0 now: the speed alone is used
+            if abs(velocity) <= self.speed_bound:
+                drive.encoder_at, drive.velocity = t, velocity
+            return
+        if not plausible:
+            self.counters.bad_frames["implausible"] += 1
+            return
+        if self.recording_encoder_gaps:
+            self._record_gap(drive, t)
+        drive.encoder_at = t
+        drive.position = position
+        drive.velocity = velocity
+        self.encoder_check.sample(drive.node, t, position, velocity, drive.command)
+
+    @staticmethod
+    def _record_gap(drive: DriveView, t: float) -> None:
+        """The gap since the drive's last encoder frame, toward the rate start-up judges."""
+        if drive.encoder_at is not None and t > drive.encoder_at:
+            gap = t - drive.encoder_at
+            drive.encoder_gaps += 1
+            if drive.encoder_period is None or gap < drive.encoder_period:
+                drive.encoder_period = gap
+
+    def _on_heartbeat(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Heartbeat: the axis state and error, a restart where it went IDLE unasked."""
+        state = int(signals["Axis_State"])
+        if state not in KNOWN_AXIS_STATES:
+            self.counters.bad_frames["implausible"] += 1
+            return
+        errors = int(signals["Axis_Error"])
+        was_armed = drive.state == _CLOSED_LOOP and self.commanded
+        if was_armed and state == _IDLE and not errors and not drive.idle_requested:
+            self._rebooted(drive, t, "its heartbeat IDLE without an error, not asked to")
+        drive.heartbeat_at = t
+        drive.state = state
+        drive.errors = errors
+        faulty = bool(drive.errors) or state != _CLOSED_LOOP
+        drive.fault_reports = drive.fault_reports + 1 if faulty else 0
+
+    def _on_power(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Get_Powers or Get_Bus_Voltage_Current: the energy meter's reading."""
+        if command is _BUS_VOLTAGE_CURRENT:
+            drive.bus_voltage = signals["Bus_Voltage"]
+        if not self.energy.measure(drive, command, signals, t):
+            self.counters.foreign_frames[_FOREIGN_KIND[command]] += 1
+
+    def _on_iq(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Get_Iq: the joint's effort (--ros), the torque check's torque."""
+        iq = signals["Iq_Measured"]
+        if not abs(iq) <= self.current_bound:  # NaN too: a damaged frame
+            self.counters.bad_frames["implausible"] += 1
+            return
+        drive.iq_at, drive.iq = t, iq
+
+    def _on_temperature(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Get_Temperature: the drive's diagnostics (--ros)."""
+        drive.temperature_at = t
+        drive.fet_temperature = signals["FET_Temperature"]
+        drive.motor_temperature = signals["Motor_Temperature"]
+
+    def _on_sdo(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """TxSdo: an endpoint's answer, the round trip since it was asked, the confirmation."""
+        endpoint_id = int(signals["Endpoint_ID"])
+        drive.sdo[endpoint_id] = (t, int(signals["Value"]))
+        asked = drive.sdo_asked.pop(endpoint_id, None)
+        if asked is not None and (drive.round_trip is None or t - asked < drive.round_trip):
+            drive.round_trip = t - asked
+        if endpoint_id in self.expected:
+            drive.confirmed = self._confirmed(drive)
+        else:
+            self.counters.foreign_frames["txsdo"] += 1
+
+    def _on_version(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Get_Version: (firmware, hardware) of a drive asked it; another's answer is foreign."""
+        if drive.node not in self.awaiting_version:
+            self._on_foreign(drive, command, signals, t)
+            return
+        self.awaiting_version.discard(drive.node)
+        drive.version = (
+            (
+                int(signals["Fw_Version_Major"]),
+                int(signals["Fw_Version_Minor"]),
+                int(signals["Fw_Version_Revision"]),
+            ),
+            (
+                int(signals["Hw_Version_Major"]),
+                int(signals["Hw_Version_Minor"]),
+                int(signals["Hw_Version_Variant"]),
+            ),
+        )
+
+    def _on_foreign(
+        self, drive: DriveView, command: Command, signals: Mapping[str, float], t: float
+    ) -> None:
+        """Replies other tools asked for, or commands from another host."""
+        self.counters.foreign_frames[_FOREIGN_KIND[command]] += 1
+        if not self.commanded and command in HOST_COMMANDS:
+            self.other_host.setdefault(drive.node, command)
 
     def _plausible(self, drive: DriveView, t: float, position: float, velocity: float) -> bool:
         """Whether an encoder estimate can be physical: a corrupted frame can decode finely."""
