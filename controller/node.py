@@ -119,18 +119,7 @@ class ControllerNode:
         self.geometry = robot.geometry
         self.scaling = WheelScaling.of(robot)
         self.period = scenario.period
-        self.law = build_law(scenario, model)
-        self.supervisor = build_supervisor(scenario)
-        self.mode = ModeController(self.law, self.supervisor)
-        self.reference: Desired = Reference(scenario.trajectory)
-        """What the law tracks: the scenario's, until one is given while the run goes."""
-        self._replacement: Replacement | None = None
-        """The reference given last (replace_reference), taken at the next running period."""
-        self.replacements: list[dict[str, Any]] = []
-        """The first references taken: reference and node time [s], what, the join planned
-        [s]."""
-        self.replacements_taken = 0
-        self.schedule = SigmaSchedule(scenario.sigma)
+        self._init_law(model)
         self._feedback = self.bank.feedback
         self._max_wheel_speed = robot.max_wheel_speed
         start = scenario.initial_state
@@ -149,6 +138,35 @@ class ControllerNode:
         self._lock = threading.Lock()
         self._mode_override: int | None = None
         self._pause_requested = False
+        self._init_drive_models()
+        self._init_limits()
+        self._init_checks(robot)
+        self.warnings: list[str] = []
+        """What the checks that warn (rather than stop) said first."""
+        self.warned_periods = 0
+        """Periods a check that warns found a fault."""
+        self.limited_reason: str | None = None
+        """Why a run that reached its end could not follow (ended_by 'limited'), or None."""
+
+    def _init_law(self, model: ModelForm | None) -> None:
+        """The unified law, the mode supervisor, and the reference they track."""
+        scenario = self.scenario
+        self.law = build_law(scenario, model)
+        self.supervisor = build_supervisor(scenario)
+        self.mode = ModeController(self.law, self.supervisor)
+        self.reference: Desired = Reference(scenario.trajectory)
+        """What the law tracks: the scenario's, until one is given while the run goes."""
+        self._replacement: Replacement | None = None
+        """The reference given last (replace_reference), taken at the next running period."""
+        self.replacements: list[dict[str, Any]] = []
+        """The first references taken: reference and node time [s], what, the join planned
+        [s]."""
+        self.replacements_taken = 0
+        self.schedule = SigmaSchedule(scenario.sigma)
+
+    def _init_drive_models(self) -> None:
+        """The drive models, and the compensation by them when ``controller.compensation``."""
+        scenario = self.scenario
         self.models = build_drive_models(scenario)
         """The drive models fed with the commands sent: what the wheel watch compares the
         encoders with, and, with ``controller.compensation``, what the law is compensated by."""
@@ -156,6 +174,10 @@ class ControllerNode:
         self._held: tuple[float, float, float] | None = None
         """The input (u1, u2, u3) held over the last period, None before the first and after a
         pause."""
+
+    def _init_limits(self) -> None:
+        """The robot's limits on the demand, the join onto the reference, the following."""
+        scenario = self.scenario
         settings = scenario.limits
         self.robot_limits = RobotLimits.of(scenario)
         self.limiter = DemandLimiter(self.robot_limits if settings.enabled else None)
@@ -165,6 +187,10 @@ class ControllerNode:
         self._joining = settings.enabled and settings.join
         """Plan a join at the next running period."""
         self.following = Following(scenario)
+
+    def _init_checks(self, robot: config.Robot) -> None:
+        """The checks beside the encoders': the IMU witness, commissioning, the torque check."""
+        scenario = self.scenario
         self.witness: Witness | None = None
         """The body IMU against the wheels, when the robot has one (controller/witness.py)."""
         if robot.imu is not None:
@@ -180,21 +206,15 @@ class ControllerNode:
         self.torque_check: TorqueCheck | None = None
         """The wheels' torques against the configured robot's (controller/torque_check.py)."""
         self._polling_iq = False
+        """Whether each period requests Get_Iq by RTR (the drives send none of their own)."""
         self._now = 0.0
         """The period's time [s], for the torques' freshness."""
-        """Whether each period requests Get_Iq by RTR (the drives send none of their own)."""
         if scenario.controller.torque_check != "off":
             nodes = [robot.node_id(w) for w in WHEELS]
             self.torque_check = TorqueCheck(
                 scenario, lambda i: f"drive node {self.bank.label(nodes[i])}"
             )
             self._polling_iq = scenario.drive.iq_period == 0.0
-        self.warnings: list[str] = []
-        """What the checks that warn (rather than stop) said first."""
-        self.warned_periods = 0
-        """Periods a check that warns found a fault."""
-        self.limited_reason: str | None = None
-        """Why a run that reached its end could not follow (ended_by 'limited'), or None."""
 
     # -- what the runners and the summary read ---------------------------------------------
     @property
@@ -300,33 +320,12 @@ class ControllerNode:
             except SafetyError as exc:  # the bus refused it: as a refused command
                 return self.safe_stop(str(exc), t)
         if state is NodeState.STOPPING:
-            self._name_reboot(t)
-            if self.shutdown.step(t):
-                self.state = NodeState.STOPPED
+            self._stopping(t)
             return None
         if state is NodeState.STOPPED:
             return None
         if state is NodeState.STARTING or state is NodeState.ARMING:
-            try:
-                started = self.startup.step(t)
-            except StartupError:
-                raise
-            except SafetyError as exc:  # the bus refused the configuration
-                return self.safe_stop(str(exc), t)
-            self._track_coasting()
-            if self.witness is not None and self._at_rest():
-                fl, fr, rr, rl = self.bank.wheel_speeds()
-                self.witness.at_rest(t, (fl, fr, rr, rl))
-            if started:
-                self.state = NodeState.RUNNING
-                if self.witness is not None:
-                    self.witness.start()
-                self._check_delay()
-                if self.commissioning is not None:
-                    self.state = NodeState.COMMISSIONING
-            elif self.startup.phase is Phase.ARMING:
-                self.state = NodeState.ARMING
-            return None
+            return self._start_up(t)
         reason = fault(bank, t)
         if reason is not None:
             return self.safe_stop(reason, t)
@@ -338,20 +337,9 @@ class ControllerNode:
             return None
         if self.tau >= self.scenario.duration - 1e-9:
             return self._end(t)
-        with self._lock:
-            pause, override = self._pause_requested, self._mode_override
-            replacement = None if pause else self._replacement
-            self._replacement = None if replacement is not None else self._replacement
+        pause, override, replacement = self._operator_requests()
         if pause:
-            if self.state is NodeState.RUNNING:
-                self.v1 = self.v2 = 0.0
-                self._held = None
-                self.limiter.reset()
-                if self.torque_check is not None:
-                    self.torque_check.reset()
-                self._joining = self.scenario.limits.enabled and self.scenario.limits.join
-            self.state = NodeState.PAUSED
-            self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
+            self._paused(t)
             return None
         self.state = NodeState.RUNNING
         try:
@@ -361,16 +349,66 @@ class ControllerNode:
         except SafetyError as exc:
             return self.safe_stop(str(exc), t)
 
+    def _stopping(self, t: float) -> None:
+        """One period of the stop (controller/shutdown.py), STOPPED once it is done."""
+        self._name_reboot(t)
+        if self.shutdown.step(t):
+            self.state = NodeState.STOPPED
+
+    def _start_up(self, t: float) -> tuple[float, ...] | None:
+        """One period of start-up (controller/startup.py), the odometry and the IMU's offsets
+        taken meanwhile; RUNNING (or COMMISSIONING) once the drives are armed and confirmed."""
+        try:
+            started = self.startup.step(t)
+        except StartupError:
+            raise
+        except SafetyError as exc:  # the bus refused the configuration
+            return self.safe_stop(str(exc), t)
+        self._track_coasting()
+        if self.witness is not None and self._at_rest():
+            fl, fr, rr, rl = self.bank.wheel_speeds()
+            self.witness.at_rest(t, (fl, fr, rr, rl))
+        if started:
+            self.state = NodeState.RUNNING
+            if self.witness is not None:
+                self.witness.start()
+            self._check_delay()
+            if self.commissioning is not None:
+                self.state = NodeState.COMMISSIONING
+        elif self.startup.phase is Phase.ARMING:
+            self.state = NodeState.ARMING
+        return None
+
+    def _operator_requests(self) -> tuple[bool, int | None, Replacement | None]:
+        """(pause, mode override, the reference to take: none while paused) as the operator
+        left them."""
+        with self._lock:
+            pause, override = self._pause_requested, self._mode_override
+            replacement = None if pause else self._replacement
+            self._replacement = None if replacement is not None else self._replacement
+        return pause, override, replacement
+
+    def _paused(self, t: float) -> None:
+        """A paused period: the wheels held at zero; the pause's first also drops the extension,
+        the held input, the limiter's and the torque check's state, and rejoins at the resume."""
+        if self.state is NodeState.RUNNING:
+            self.v1 = self.v2 = 0.0
+            self._held = None
+            self.limiter.reset()
+            if self.torque_check is not None:
+                self.torque_check.reset()
+            self._joining = self.scenario.limits.enabled and self.scenario.limits.join
+        self.state = NodeState.PAUSED
+        self._send_wheels((0.0, 0.0, 0.0, 0.0), t)
+
     def _control(
         self, t: float, override: int | None, replacement: Replacement | None = None
     ) -> tuple[float, ...]:
+        """One running period: the feedback, the law, its demand within the limits, the command
+        sent; the period's row."""
         tau, h = self.tau, self.period
         requested = self.schedule(tau) if override is None else override
-        (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
-        turn = None if self.witness is None else self.witness.turn()
-        px, py, theta = self.odometry.update(self.bank.wheel_angles(), turn)
-        measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
-        v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
+        (px, py, theta), measured, (v1_meas, v2_meas, w_meas) = self._read_feedback()
         if self._held is None:  # the first period, or the first after a pause
             self._start_motion(tau, (px, py, theta), (v1_meas, v2_meas, w_meas))
         if replacement is not None:
@@ -380,26 +418,79 @@ class ControllerNode:
         if self.torque_check is not None:
             self._torqued(t, measured)
         sample = self._joined(self.reference(tau))
-        x = [px, py, theta, self.v1, self.v2]
-        compensation, law_time, law_sample = self.compensation, tau, sample
-        if compensation is not None:
-            x = self._predicted_state(t, x)
-            law_time = tau + compensation.dead_time
-            heading = x[2]
-            sample_time = law_time
-            if self._held is not None:
-                x = held_input_state(self.law.model.dynamics, law_time, x, self._held, 0.5 * h)
-                sample_time += 0.5 * h
-            if sample_time != tau:
-                law_sample = self._joined(self.reference(sample_time))
-        else:
-            self._watched(t)
-
+        x, law_time, law_sample, heading = self._law_input(t, tau, (px, py, theta), sample)
         with self._lock:
             decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
         theta_ref = decision.orientation(sample)
-        limiter = self.limiter
-        u1, u2, u3 = limiter.step(x[3], x[4], (u1, u2, u3))
+        wheels, (u1, u2, u3), clipped = self._apply_limits(x, (u1, u2, u3), heading)
+        if clipped:
+            self.counters.clipped_commands += 1
+        self._send_wheels(wheels, t)
+        self._held = (u1, u2, u3)
+        self._last_sigmas = (requested, decision.sigma, theta_ref[0])
+        join = self.join
+        scenario_sample = sample if join is None or tau >= join.end else self.reference(tau)
+        error = math.hypot(px - scenario_sample.x[0], py - scenario_sample.y[0])
+        self.following.note(tau, clipped or self.limiter.scale < 1.0, error)
+        row = (
+            tau, requested, decision.sigma, scenario_sample.x[0], scenario_sample.y[0],
+            scenario_sample.theta[0], theta_ref[0], px, py, theta, self.v1, self.v2, u1, u2, u3,
+            *wheels, *measured, v1_meas, v2_meas, self.bank.odometry_at(t),
+        )  # fmt: skip
+        self.v1 += u1 * h
+        self.v2 += u2 * h
+        self.running_steps += 1
+        return row
+
+    def _read_feedback(
+        self,
+    ) -> tuple[
+        tuple[float, float, float],
+        tuple[float, float, float, float],
+        tuple[float, float, float],
+    ]:
+        """The odometry pose (the gyroscope's heading while the wheels slip), the measured wheel
+        speeds [rad/s] in wheel order, and the twist they give (v1, v2 [m/s], w [rad/s])."""
+        (fl, a), (fr, b), (rr, c), (rl, d) = self._feedback
+        turn = None if self.witness is None else self.witness.turn()
+        px, py, theta = self.odometry.update(self.bank.wheel_angles(), turn)
+        measured = (fl.velocity * a, fr.velocity * b, rr.velocity * c, rl.velocity * d)
+        v1_meas, v2_meas, w_meas = forward(self.geometry, *measured)
+        return (px, py, theta), measured, (v1_meas, v2_meas, w_meas)
+
+    def _law_input(
+        self, t: float, tau: float, pose: tuple[float, float, float], sample: Sample
+    ) -> tuple[list[float], float, Sample, float]:
+        """The state the law acts on, its time [s] and reference sample, and the heading the
+        command acts from [rad]: with ``controller.compensation``, predicted over the dead time
+        and half the held input's period (controller/compensation.py). The wheel watch checks
+        either way."""
+        x = [pose[0], pose[1], pose[2], self.v1, self.v2]
+        compensation = self.compensation
+        if compensation is None:
+            self._watched(t)
+            return x, tau, sample, pose[2]
+        h = self.period
+        x = self._predicted_state(t, x)
+        law_time = tau + compensation.dead_time
+        heading = x[2]
+        sample_time = law_time
+        if self._held is not None:
+            x = held_input_state(self.law.model.dynamics, law_time, x, self._held, 0.5 * h)
+            sample_time += 0.5 * h
+        law_sample = sample
+        if sample_time != tau:
+            law_sample = self._joined(self.reference(sample_time))
+        return x, law_time, law_sample, heading
+
+    def _apply_limits(
+        self, x: list[float], u: tuple[float, float, float], heading: float
+    ) -> tuple[tuple[float, ...], tuple[float, float, float], bool]:
+        """The law's input ``u`` kept within the robot's limits (controller/limiter.py), and the
+        wheel speeds [rad/s] it commands within ``max_wheel_speed``: (wheels, input applied,
+        whether the command was clipped)."""
+        h, limiter = self.period, self.limiter
+        u1, u2, u3 = limiter.step(x[3], x[4], u)
         wheels = inverse(self.geometry, self.v1, self.v2, u3)
         peak = max(abs(wheels[0]), abs(wheels[1]), abs(wheels[2]), abs(wheels[3]))
         limit = self._max_wheel_speed
@@ -411,6 +502,7 @@ class ControllerNode:
             wheels = tuple(w * scale for w in wheels)  # type: ignore[assignment]
             self.v1, self.v2, u3 = self.v1 * scale, self.v2 * scale, u3 * scale
             limiter.yaw_rate = u3  # what was sent: the next period's change counts from it
+        compensation = self.compensation
         if compensation is not None:
             compensation.expect_heading(heading + u3 * h)
             yaw_slope = compensation.yaw_acceleration(u3)
@@ -418,24 +510,7 @@ class ControllerNode:
             slopes = inverse(self.geometry, u1, u2, yaw_slope)
             wheels, trimmed = compensation.bounded_command(wheels, start, slopes, limit)
             clipped = clipped or trimmed
-        if clipped:
-            self.counters.clipped_commands += 1
-        self._send_wheels(wheels, t)
-        self._held = (u1, u2, u3)
-        self._last_sigmas = (requested, decision.sigma, theta_ref[0])
-        join = self.join
-        scenario_sample = sample if join is None or tau >= join.end else self.reference(tau)
-        error = math.hypot(px - scenario_sample.x[0], py - scenario_sample.y[0])
-        self.following.note(tau, clipped or limiter.scale < 1.0, error)
-        row = (
-            tau, requested, decision.sigma, scenario_sample.x[0], scenario_sample.y[0],
-            scenario_sample.theta[0], theta_ref[0], px, py, theta, self.v1, self.v2, u1, u2, u3,
-            *wheels, *measured, v1_meas, v2_meas, self.bank.odometry_at(t),
-        )  # fmt: skip
-        self.v1 += u1 * h
-        self.v2 += u2 * h
-        self.running_steps += 1
-        return row
+        return wheels, (u1, u2, u3), clipped
 
     def _start_motion(
         self, tau: float, pose: tuple[float, float, float], twist: tuple[float, float, float]
