@@ -194,20 +194,47 @@ class Witness:
         # the offsets tracked on: what the sensor keeps saying beyond the wheels, slowly
         self.gyro_offset += (gyro - w_wheels) * h / TRACK
         self.heading += gyro * h
-        window = self._window
-        window.append((w_wheels, gyro, speeds))
-        # The encoders' speed and the gyroscope's mean lag the motion differently: a change of
-        # the yaw rate within the window shows as a disagreement of up to LAG times it.
-        drift = sum(a - b for a, b, _ in window) * h
         unknown = self._unknown(t)
-        slack = LAG * abs(window[-1][1] - window[0][1]) + unknown * self.imu.gyro_offset * WINDOW
-        drift = math.copysign(max(0.0, abs(drift) - slack), drift)
-        self.worst_heading = max(self.worst_heading, abs(drift))
+        drift = self._heading_drift(w_wheels, gyro, speeds, unknown)
         slow = self._slow(w_wheels, gyro, unknown)
         # the wheels slip where the heading they disagree by is beyond half its limit: the
         # odometry then takes its heading from the gyroscope
         self.slipping = abs(drift) > 0.5 * (self.heading_limit or FUSE)
         self.gyro_periods += self.slipping
+        e1, e2, apart = self._body_velocity(sample, gyro, v1, v2, unknown)
+        window = self._window
+        if (
+            self.heading_limit is not None
+            and abs(drift) > self.heading_limit
+            and len(window) == window.maxlen
+        ):
+            return self._heading_reason()
+        if self.heading_limit is not None and slow is not None:
+            return slow
+        if self.slip_limit is not None and apart > self.slip_limit:
+            return self._slip_reason(apart, drift, (v1, v2), (e1, e2))
+        return None
+
+    def _heading_drift(self, wheels: float, gyro: float, speeds: Speeds, unknown: float) -> float:
+        """The heading the wheels' yaw rate and the gyroscope's disagree by over WINDOW, beyond
+        what the lag and the offsets still ``unknown`` explain [rad] (its sign kept)."""
+        window, h = self._window, self.period
+        window.append((wheels, gyro, speeds))
+        # The encoders' speed and the gyroscope's mean lag the motion differently: a change of
+        # the yaw rate within the window shows as a disagreement of up to LAG times it.
+        drift = sum(a - b for a, b, _ in window) * h
+        slack = LAG * abs(window[-1][1] - window[0][1]) + unknown * self.imu.gyro_offset * WINDOW
+        drift = math.copysign(max(0.0, abs(drift) - slack), drift)
+        self.worst_heading = max(self.worst_heading, abs(drift))
+        return drift
+
+    def _body_velocity(
+        self, sample: ImuSample, gyro: float, v1: float, v2: float, unknown: float
+    ) -> tuple[float, float, float]:
+        """The body's velocity from the specific force, drawn toward the wheels' (v1, v2) [m/s],
+        the accelerometer's offset tracked on: (e1, e2 [m/s], how far apart from the wheels'
+        beyond what the lag and the offsets still ``unknown`` explain [m/s])."""
+        h = self.period
         if self._velocity is None:
             self._velocity = (v1, v2)
         ax, ay = self._body_force(sample, gyro)
@@ -221,32 +248,34 @@ class Witness:
         slack = LAG * math.hypot(ax, ay) + unknown * self.imu.accel_offset * TAU
         apart = max(0.0, math.hypot(e1 - v1, e2 - v2) - slack)
         self.worst_velocity = max(self.worst_velocity, apart)
-        if (
-            self.heading_limit is not None
-            and abs(drift) > self.heading_limit
-            and len(window) == window.maxlen
-        ):
-            return self._heading_reason()
-        if self.heading_limit is not None and slow is not None:
-            return slow
-        if self.slip_limit is not None and apart > self.slip_limit:
-            head = (
-                f"the IMU and the wheels disagree: the body moves {1000 * apart:.0f} mm/s apart "
-                f"from the wheels' twist (controller.imu_slip_limit {1000 * self.slip_limit:g} "
-                "mm/s)"
+        return e1, e2, apart
+
+    def _slip_reason(
+        self,
+        apart: float,
+        drift: float,
+        wheels_velocity: tuple[float, float],
+        body_velocity: tuple[float, float],
+    ) -> str:
+        """Why the body moves ``apart`` [m/s] from the wheels' velocity, with its likely cause."""
+        limit = self.slip_limit
+        assert limit is not None
+        head = (
+            f"the IMU and the wheels disagree: the body moves {1000 * apart:.0f} mm/s apart "
+            f"from the wheels' twist (controller.imu_slip_limit {1000 * limit:g} "
+            "mm/s)"
+        )
+        turned = abs(drift) > 0.25 * (self.heading_limit or FUSE)
+        flip = self._reversed_wheel() if turned else None
+        if flip is not None:
+            return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
+        wheels, body = math.hypot(*wheels_velocity), math.hypot(*body_velocity)
+        if wheels > SPEED_FOR_RATIO and not RATIO[0] < body / wheels < RATIO[1]:
+            return (
+                f"{head}: the body moves {body / wheels:.2f} times as fast as the wheels say "
+                "(a wrong robot.wheel_radius or robot.gear_ratio?)"
             )
-            turned = abs(drift) > 0.25 * (self.heading_limit or FUSE)
-            flip = self._reversed_wheel() if turned else None
-            if flip is not None:
-                return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
-            wheels, body = math.hypot(v1, v2), math.hypot(e1, e2)
-            if wheels > SPEED_FOR_RATIO and not RATIO[0] < body / wheels < RATIO[1]:
-                return (
-                    f"{head}: the body moves {body / wheels:.2f} times as fast as the wheels say "
-                    "(a wrong robot.wheel_radius or robot.gear_ratio?)"
-                )
-            return f"{head}: the wheels slip together (a low-friction patch, a push)"
-        return None
+        return f"{head}: the wheels slip together (a low-friction patch, a push)"
 
     def _slow(self, wheels: float, gyro: float, unknown: float) -> str | None:
         """The slow check's reason once the long window is full and beyond its bound, or None."""
