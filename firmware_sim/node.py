@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Mapping
 
 import can
 
@@ -37,6 +38,7 @@ from mecanum_hil.mecanum.protocol import (
     DRIVE_TO_HOST,
     Codec,
     Command,
+    Frame,
     RebootAction,
     WheelScaling,
 )
@@ -65,6 +67,14 @@ def cyclic_periods(drive: config.Drive) -> dict[Command, float]:
         Command.GET_TORQUES: drive.torques_period,
         Command.GET_POWERS: drive.powers_period,
     }
+
+
+def _disturbance(spec: config.Noise | None) -> VelocityDisturbance | None:
+    """The paper's noise on the robot as the scenario's ``noise`` gives it; None without noise."""
+    if spec is not None and spec.q > 0:
+        process = noise_process(spec.model, spec.q, spec.k, spec.step, spec.seed)
+        return VelocityDisturbance(process)
+    return None
 
 
 PLANT_COLUMNS: tuple[str, ...] = (
@@ -97,19 +107,10 @@ class FirmwareNode:
         self.axes = {
             node: Axis(node, params, self.plant.motor_inertia, integrates) for node in self.wheel_of
         }
-        spec = scenario.noise
-        self.noise: VelocityDisturbance | None = None
-        if noise and spec is not None and spec.q > 0:
-            process = noise_process(spec.model, spec.q, spec.k, spec.step, spec.seed)
-            self.noise = VelocityDisturbance(process)
+        self.noise = _disturbance(scenario.noise) if noise else None
         self.dt = scenario.physics_step
         self.reboot_time = drive.reboot_time
-        self.cyclic_every = {
-            command: max(1, round(period / self.dt))
-            for command, period in cyclic_periods(drive).items()
-            if period > 0
-        }
-        """Ticks between two sends of each cyclic message that is on."""
+        self._schedule_cyclic(drive)
         self.ticks = 0
         self.bad_frames: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
@@ -124,7 +125,21 @@ class FirmwareNode:
             None if robot.imu is None else SimulatedImu(robot.imu, self.plant.pose, self._send)
         )
         """The robot's body IMU, when it has one: it sends from the plant's true motion."""
+        self._inject_faults(scenario)
+
+    def _schedule_cyclic(self, drive: config.Drive) -> None:
+        """Every how many ticks the drives send each cyclic message (``drive.*_period``)."""
+        self.cyclic_every = {
+            command: max(1, round(period / self.dt))
+            for command, period in cyclic_periods(drive).items()
+            if period > 0
+        }
+        """Ticks between two sends of each cyclic message that is on."""
         self._cyclic_every = math.gcd(*self.cyclic_every.values()) if self.cyclic_every else 0
+
+    def _inject_faults(self, scenario: config.Scenario) -> None:
+        """The faults the scenario injects (``faults``) that the drives and the plant act out."""
+        robot = scenario.robot
         reboot = scenario.faults.reboot if scenario.faults is not None else None
         self.reboot_at: tuple[int, int] | None = (
             None if reboot is None else (max(1, math.ceil(reboot.at / self.dt - 1e-9)), reboot.node)
@@ -172,74 +187,87 @@ class FirmwareNode:
         """Handle every frame waiting on the bus (bad ones are counted and ignored); ``now``
         [s], the present the frames arrived by (default the simulated time), feeds the
         watchdogs."""
-        axes, silent, t = self.axes, self.silent_nodes, self.t
+        t = self.t
         fed = t if now is None else max(t, now)
-        recv, decode = self.bus.recv, self.codec.decode
+        recv = self.bus.recv
         while True:
             message = recv(timeout=0.0)
             if message is None:
                 return
             self.frames_rx += 1
-            can_id = message.arbitration_id
-            axis = None
-            if not (message.is_extended_id or message.is_error_frame):
-                axis = axes.get(can_id >> CMD_BITS)
-                if axis is not None and axis.offline_until is not None:
-                    if t < axis.offline_until:
-                        continue  # rebooting: not on the bus
-                    axis.offline_until = None
-                if axis is not None and can_id >> CMD_BITS not in silent:
-                    axis.last_frame = fed  # any frame addressed to the axis feeds its watchdog
-            try:
-                frame = decode(message)
-            except ProtocolError as exc:
-                self.bad_frames[exc.kind] += 1
-                continue
-            if frame.node in silent:
-                continue  # a drive without power
-            command = frame.command
-            if axis is None:
-                if command is _ADDRESS and frame.node == BROADCAST_NODE and frame.remote:
-                    for other, target in axes.items():
-                        if other not in silent and target.offline_until is None:
-                            self._reply(target, _ADDRESS)
-                continue  # another device on the bus
-            remote = frame.remote
-            if command is _SET_INPUT_VEL and not remote:  # every period's frame: to the axis
-                signals = frame.signals
-                axis.set_input_vel(signals["Input_Vel"], signals["Input_Torque_FF"])
-                continue
-            if remote:
-                if command in REPLIES:
-                    self._reply(axis, command)
-                else:
-                    self.refused["request_of_a_command"] += 1
-                continue
-            if command in DRIVE_TO_HOST:
-                self.bad_frames["unexpected_direction"] += 1
-                continue
-            if command is _RXSDO:
-                answer = serve(
-                    axis,
-                    int(frame.signals["Opcode"]),
-                    int(frame.signals["Endpoint_ID"]),
-                    int(frame.signals["Value"]),
-                )
-                if isinstance(answer, tuple):
-                    self._sdo_reply(axis, *answer)
-                elif answer is not None:
-                    self._count(answer)
-                continue
-            if command is _REBOOT:
-                action = reboot_action(axis, frame.signals)
-                if isinstance(action, RebootAction):
-                    axis.reboot(t, self.reboot_time)
-                else:
-                    self._count(action)
-                continue
+            self._receive(message, t, fed)
+
+    def _receive(self, message: can.Message, t: float, fed: float) -> None:
+        """One frame off the bus at simulated time t [s]: it feeds the watchdog of the axis it
+        is addressed to (with ``fed`` [s]), then is decoded and handled."""
+        silent = self.silent_nodes
+        can_id = message.arbitration_id
+        axis = None
+        if not (message.is_extended_id or message.is_error_frame):
+            axis = self.axes.get(can_id >> CMD_BITS)
+            if axis is not None and axis.offline_until is not None:
+                if t < axis.offline_until:
+                    return  # rebooting: not on the bus
+                axis.offline_until = None
+            if axis is not None and can_id >> CMD_BITS not in silent:
+                axis.last_frame = fed  # any frame addressed to the axis feeds its watchdog
+        try:
+            frame = self.codec.decode(message)
+        except ProtocolError as exc:
+            self.bad_frames[exc.kind] += 1
+            return
+        if frame.node in silent:
+            return  # a drive without power
+        if axis is None:
+            self._discover(frame)  # another device on the bus
+        else:
+            self._handle(axis, frame, t)
+
+    def _discover(self, frame: Frame) -> None:
+        """A frame for no axis: address discovery sent to every drive is answered by each."""
+        if frame.command is _ADDRESS and frame.node == BROADCAST_NODE and frame.remote:
+            for other, target in self.axes.items():
+                if other not in self.silent_nodes and target.offline_until is None:
+                    self._reply(target, _ADDRESS)
+
+    def _handle(self, axis: Axis, frame: Frame, t: float) -> None:
+        """What a decoded frame addressed to ``axis`` does at simulated time t [s]."""
+        command, remote = frame.command, frame.remote
+        if command is _SET_INPUT_VEL and not remote:  # every period's frame: to the axis
+            signals = frame.signals
+            axis.set_input_vel(signals["Input_Vel"], signals["Input_Torque_FF"])
+        elif remote:
+            if command in REPLIES:
+                self._reply(axis, command)
+            else:
+                self.refused["request_of_a_command"] += 1
+        elif command in DRIVE_TO_HOST:
+            self.bad_frames["unexpected_direction"] += 1
+        elif command is _RXSDO:
+            self._serve_sdo(axis, frame.signals)
+        elif command is _REBOOT:
+            action = reboot_action(axis, frame.signals)
+            if isinstance(action, RebootAction):
+                axis.reboot(t, self.reboot_time)
+            else:
+                self._count(action)
+        else:
             refusal = COMMANDS[command](axis, frame.signals, t)
             if refusal is not None:
                 self._count(refusal)
+
+    def _serve_sdo(self, axis: Axis, signals: Mapping[str, float]) -> None:
+        """An RxSdo to ``axis``: its endpoint read or written, the TxSdo answer sent."""
+        answer = serve(
+            axis,
+            int(signals["Opcode"]),
+            int(signals["Endpoint_ID"]),
+            int(signals["Value"]),
+        )
+        if isinstance(answer, tuple):
+            self._sdo_reply(axis, *answer)
+        elif answer is not None:
+            self._count(answer)
 
     def _count(self, kind: str) -> None:
         if kind == "invalid_value":
