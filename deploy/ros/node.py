@@ -26,13 +26,14 @@ from typing import Any
 import numpy as np
 
 from mecanum_hil.controller.drive_bank import state_name
+from mecanum_hil.controller.node import NodeState
 from mecanum_hil.controller.replacement import path_refusal
 from mecanum_hil.controller.supervisor import MODE_NAMES
 from mecanum_hil.deploy.lifetime import ignore_group_signals, parent_death_signal
 from mecanum_hil.deploy.record.rings import SharedRing
 from mecanum_hil.deploy.ros.records import RECORD_DTYPE, STATES
 from mecanum_hil.mecanum import config
-from mecanum_hil.mecanum.kinematics import WHEELS
+from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
 from mecanum_hil.mecanum.protocol import AxisState, error_names
 
 log = logging.getLogger(__name__)
@@ -126,44 +127,65 @@ class Publisher:
             namespace=settings.namespace or None,
             start_parameter_services=False,
         )
-        node = self.node
         stream = QoSProfile(depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.publishers = {
-            "odom": node.create_publisher(Odometry, "odom", stream),
-            "joint_states": node.create_publisher(JointState, "joint_states", stream),
-            "/diagnostics": node.create_publisher(DiagnosticArray, "/diagnostics", stream),
-            "mode": node.create_publisher(String, "mode", stream),
-            "sigma": node.create_publisher(UInt8, "sigma", stream),
-            "reference_pose": node.create_publisher(PoseStamped, "reference_pose", stream),
-            STATUS_TOPIC: node.create_publisher(String, STATUS_TOPIC, 10),
-        }
-        if spec.truth:
-            self.publishers["sim/true_pose"] = node.create_publisher(
-                PoseStamped, "sim/true_pose", stream
-            )
-        if spec.clock:
-            self.publishers["/clock"] = node.create_publisher(Clock, "/clock", stream)
+        self.publishers = self._create_publishers(stream)
         self.published: Counter[str] = Counter()
         self.requests: Counter[str] = Counter()
         self.refused = 0
-        node.create_subscription(UInt8, "sigma_request", self._sigma_request, 10)
-        node.create_subscription(Path, "path", self._path, 10)
-        node.create_subscription(TwistStamped, "reference_twist", self._twist, 10)
-        node.create_service(SetBool, "set_dexterous", self._set_dexterous)
-        node.create_service(Trigger, "stop", self._trigger("STOP"))
-        node.create_service(Trigger, "resume", self._trigger("RESUME"))
+        self._take_requests(Path, TwistStamped, SetBool, Trigger)
         self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(node)
+        self.executor.add_node(self.node)
         self._spinner = threading.Thread(target=self._spin, name="ros-executor", daemon=True)
-        rate = scenario.controller.rate_hz
-        self._every = 1 if settings.rate_hz is None else max(1, round(rate / settings.rate_hz))
+        self._set_publishing_state(scenario.controller.rate_hz)
+
+    def _create_publishers(self, stream: Any) -> dict[str, Any]:
+        """The publishers of TOPICS, by topic (sim/true_pose and /clock where the spec asks),
+        the streamed ones with the QoS ``stream``."""
+        node, msg, spec = self.node, self.msg, self.spec
+        publishers = {
+            "odom": node.create_publisher(msg["Odometry"], "odom", stream),
+            "joint_states": node.create_publisher(msg["JointState"], "joint_states", stream),
+            "/diagnostics": node.create_publisher(msg["DiagnosticArray"], "/diagnostics", stream),
+            "mode": node.create_publisher(msg["String"], "mode", stream),
+            "sigma": node.create_publisher(msg["UInt8"], "sigma", stream),
+            "reference_pose": node.create_publisher(msg["PoseStamped"], "reference_pose", stream),
+            STATUS_TOPIC: node.create_publisher(msg["String"], STATUS_TOPIC, 10),
+        }
+        if spec.truth:
+            publishers["sim/true_pose"] = node.create_publisher(
+                msg["PoseStamped"], "sim/true_pose", stream
+            )
+        if spec.clock:
+            publishers["/clock"] = node.create_publisher(msg["Clock"], "/clock", stream)
+        return publishers
+
+    def _take_requests(self, path: Any, twist_stamped: Any, set_bool: Any, trigger: Any) -> None:
+        """The subscriptions of SUBSCRIPTIONS and the services of SERVICES (their message and
+        service types: nav_msgs/Path, geometry_msgs/TwistStamped, std_srvs' SetBool and
+        Trigger)."""
+        node = self.node
+        node.create_subscription(self.msg["UInt8"], "sigma_request", self._sigma_request, 10)
+        node.create_subscription(path, "path", self._path, 10)
+        node.create_subscription(twist_stamped, "reference_twist", self._twist, 10)
+        node.create_service(set_bool, "set_dexterous", self._set_dexterous)
+        node.create_service(trigger, "stop", self._trigger("STOP"))
+        node.create_service(trigger, "resume", self._trigger("RESUME"))
+
+    def _set_publishing_state(self, control_rate: float) -> None:
+        """What publishing keeps from one record to the next: which rows it publishes (of the
+        control loop's at ``control_rate`` [Hz]), when /diagnostics is due, the covariances,
+        the worst lateness since the last /diagnostics, the stamps' offset, the reference."""
+        settings = self.settings
+        self._every = (
+            1 if settings.rate_hz is None else max(1, round(control_rate / settings.rate_hz))
+        )
         self._diagnostics_every = 1.0 / settings.diagnostics_rate_hz
         self._next_diagnostics: float | None = None
         self._rows = 0
         self._pose_covariance = _diagonal(settings.pose_covariance_diagonal)
         self._twist_covariance = _diagonal(settings.twist_covariance_diagonal)
         self._worst_lateness = math.nan
-        self.stamp_offset = spec.stamp_offset
+        self.stamp_offset = self.spec.stamp_offset
         self._reference_status = "the scenario's trajectory"
         """The last path or twist taken or refused: the controller's status in /diagnostics."""
 
@@ -325,43 +347,57 @@ class Publisher:
             self._send("sim/true_pose", truth)
 
     def _publish_diagnostics(self, record: Any) -> None:
-        status_type, key_value = self.msg["DiagnosticStatus"], self.msg["KeyValue"]
+        """/diagnostics of ``record``: one status for each drive, in wheel order, then the
+        controller's."""
         array = self.msg["DiagnosticArray"]()
         self._stamp(array, float(record["t"]), "")
-        robot = self.scenario.robot
         state = STATES[int(record["state"])]
         running = state.value in ("running", "paused")
         for i, wheel in enumerate(WHEELS):
-            node_id = robot.node_id(wheel)
-            status = status_type()
-            status.name = f"{self.settings.node_name}: drive {wheel.key}"
-            status.hardware_id = f"odrive node {node_id}"
-            axis_state, errors = int(record["axis_state"][i]), int(record["axis_error"][i])
-            age = float(record["heartbeat_age"][i])
-            if math.isnan(age) or age > STALE_HEARTBEAT:
-                status.level = status_type.STALE
-                status.message = "no heartbeat" if math.isnan(age) else f"silent for {age:.2f} s"
-            elif errors:
-                status.level = status_type.ERROR
-                status.message = f"{state_name(axis_state)}: {error_names(errors)}"
-            elif running and axis_state != _CLOSED_LOOP:
-                status.level = status_type.WARN
-                status.message = f"{state_name(axis_state)} while the controller runs"
-            else:
-                status.level = status_type.OK
-                status.message = state_name(axis_state)
-            values = {
-                "node_id": str(node_id),
-                "axis_state": state_name(axis_state),
-                "axis_error": error_names(errors),
-                "heartbeat_age_s": _reported(age, "{:.3f}"),
-                "fet_temperature_degC": _reported(float(record["fet_temperature"][i])),
-                "motor_temperature_degC": _reported(float(record["motor_temperature"][i])),
-                "bus_voltage_V": _reported(float(record["bus_voltage"][i])),
-                "effort_Nm": _reported(float(record["effort"][i]), "{:.4f}"),
-            }
-            status.values = [key_value(key=k, value=v) for k, v in values.items()]
-            array.status.append(status)
+            array.status.append(self._drive_status(record, i, wheel, running))
+        array.status.append(self._controller_status(record, state))
+        self._send("/diagnostics", array)
+
+    def _drive_status(self, record: Any, i: int, wheel: Wheel, running: bool) -> Any:
+        """Drive i's (``wheel``'s) diagnostic status: STALE without a recent heartbeat, ERROR
+        with errors, WARN out of closed loop while the controller is ``running`` (or paused),
+        OK otherwise."""
+        status_type, key_value = self.msg["DiagnosticStatus"], self.msg["KeyValue"]
+        node_id = self.scenario.robot.node_id(wheel)
+        status = status_type()
+        status.name = f"{self.settings.node_name}: drive {wheel.key}"
+        status.hardware_id = f"odrive node {node_id}"
+        axis_state, errors = int(record["axis_state"][i]), int(record["axis_error"][i])
+        age = float(record["heartbeat_age"][i])
+        if math.isnan(age) or age > STALE_HEARTBEAT:
+            status.level = status_type.STALE
+            status.message = "no heartbeat" if math.isnan(age) else f"silent for {age:.2f} s"
+        elif errors:
+            status.level = status_type.ERROR
+            status.message = f"{state_name(axis_state)}: {error_names(errors)}"
+        elif running and axis_state != _CLOSED_LOOP:
+            status.level = status_type.WARN
+            status.message = f"{state_name(axis_state)} while the controller runs"
+        else:
+            status.level = status_type.OK
+            status.message = state_name(axis_state)
+        values = {
+            "node_id": str(node_id),
+            "axis_state": state_name(axis_state),
+            "axis_error": error_names(errors),
+            "heartbeat_age_s": _reported(age, "{:.3f}"),
+            "fet_temperature_degC": _reported(float(record["fet_temperature"][i])),
+            "motor_temperature_degC": _reported(float(record["motor_temperature"][i])),
+            "bus_voltage_V": _reported(float(record["bus_voltage"][i])),
+            "effort_Nm": _reported(float(record["effort"][i]), "{:.4f}"),
+        }
+        status.values = [key_value(key=k, value=v) for k, v in values.items()]
+        return status
+
+    def _controller_status(self, record: Any, state: NodeState) -> Any:
+        """The controller's diagnostic status, in ``state``: ERROR once stopped for a reason,
+        OK otherwise; the worst lateness since the last one is reported and starts over."""
+        status_type, key_value = self.msg["DiagnosticStatus"], self.msg["KeyValue"]
         status = status_type()
         status.name = f"{self.settings.node_name}: controller"
         status.hardware_id = "mecanum-hil"
@@ -384,8 +420,7 @@ class Publisher:
             "t_s": f"{float(record['t']):.3f}",
         }
         status.values = [key_value(key=k, value=v) for k, v in values.items()]
-        array.status.append(status)
-        self._send("/diagnostics", array)
+        return status
 
     def wait_for_subscriber(self) -> None:
         """Up to ``ros.wait_for_subscriber`` [s] for a subscriber of odom to be matched."""
