@@ -93,23 +93,36 @@ def connect(
     """A client on a fresh local cluster (127.0.0.1, one thread per worker process), or on the
     existing scheduler at ``scheduler`` (tcp://HOST:PORT); the local cluster ends with the block.
     """
-    from distributed import Client, LocalCluster
-
     if scheduler is not None:
         if workers is not None or dashboard:
             raise CampaignError(
                 "--workers and --dashboard are for the local cluster, not with --scheduler"
             )
-        try:
-            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise CampaignError(f"scheduler {scheduler}: cannot connect: {exc}") from None
-        try:
-            count = len(client.scheduler_info(n_workers=-1)["workers"])
-            yield Cluster(client, scheduler, count, local=False)
-        finally:
-            client.close()
+        yield from _existing_cluster(scheduler)
         return
+    count = _local_workers(workers, dashboard)
+    yield from _local_cluster(count, dashboard)
+
+
+def _existing_cluster(scheduler: str) -> Iterator[Cluster]:
+    """The cluster of the scheduler at ``scheduler`` (tcp://HOST:PORT), yielded once; the client
+    closes after."""
+    from distributed import Client
+
+    try:
+        client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise CampaignError(f"scheduler {scheduler}: cannot connect: {exc}") from None
+    try:
+        count = len(client.scheduler_info(n_workers=-1)["workers"])
+        yield Cluster(client, scheduler, count, local=False)
+    finally:
+        client.close()
+
+
+def _local_workers(workers: int | None, dashboard: bool) -> int:
+    """How many workers the local cluster starts (``--workers``, default one per CPU), refused
+    below 1, and --dashboard refused without bokeh."""
     count = workers if workers is not None else os.cpu_count() or 1
     if count < 1:
         raise CampaignError(f"--workers {count}: must be at least 1")
@@ -119,24 +132,15 @@ def connect(
         except ImportError:
             hint = "pip install 'mecanum-hil[dashboard]'"
             raise CampaignError(f"--dashboard needs bokeh: {hint}") from None
-    # Ctrl-C at a terminal reaches the whole process group: the workers are started ignoring it,
-    # so that only this process reacts (it cancels the campaign and closes them in order).
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        cluster = LocalCluster(
-            n_workers=count,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0" if dashboard else None,
-            # Workers killed while the cluster closes (after Ctrl-C) log errors that say nothing
-            # to the user; a worker lost during the campaign shows in sweep.json as retries.
-            silence_logs=logging.CRITICAL,
-            # The scheduler's HTTP routes (health, metrics) on a free port, not 8787.
-            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        )
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    return count
+
+
+def _local_cluster(count: int, dashboard: bool) -> Iterator[Cluster]:
+    """A fresh local cluster of ``count`` workers and its client, yielded once; both close
+    after."""
+    from distributed import Client
+
+    cluster = _start_local_cluster(count, dashboard)
     try:
         client = Client(cluster)
         try:
@@ -151,6 +155,31 @@ def connect(
             client.close()
     finally:
         cluster.close()
+
+
+def _start_local_cluster(count: int, dashboard: bool) -> Any:
+    """A LocalCluster of ``count`` single-threaded worker processes on 127.0.0.1, its dashboard
+    on a free port if ``dashboard``."""
+    from distributed import LocalCluster
+
+    # Ctrl-C at a terminal reaches the whole process group: the workers are started ignoring it,
+    # so that only this process reacts (it cancels the campaign and closes them in order).
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return LocalCluster(
+            n_workers=count,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0" if dashboard else None,
+            # Workers killed while the cluster closes (after Ctrl-C) log errors that say nothing
+            # to the user; a worker lost during the campaign shows in sweep.json as retries.
+            silence_logs=logging.CRITICAL,
+            # The scheduler's HTTP routes (health, metrics) on a free port, not 8787.
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @dataclass
