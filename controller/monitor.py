@@ -29,6 +29,13 @@ from mecanum_hil.mecanum.kinematics import WHEELS, forward, inverse
 from mecanum_hil.mecanum.noise import stationary_std
 from mecanum_hil.mecanum.protocol import AxisState, error_names
 
+REVERSED_SHARE = 0.25
+"""A wheel is named reversed when its speed turned back leaves at most this share of the
+encoders' disagreement [-]: a wheel that slips or is dragged is not turned exactly around."""
+REVERSED_NEARER = 0.5
+"""... and brings the four at least this much nearer [-] the wheel speeds the reference's motion
+asks for (a start on the path in Simulation 1: 0.33 for the reversed wheel, over 1 for the
+others, whose reversal the disagreement alone does not rule out in near-straight motion)."""
 NOISE_SIGMAS = 5.0
 """How many of the noise's standard deviations bound its size [-]: each component of n is a
 Gaussian process of correlation time 1/k (10 s for the paper's k), so a run of minutes draws a
@@ -170,7 +177,9 @@ class SlipWatch:
     comes in bursts (a held or dragged wheel, a start that asks more than the floor gives),
     while wheels whose radii differ by a little disagree steadily at a rate proportional to
     speed (1 % on one wheel: 2.5 mm/s at 1 m/s), which a limit over the whole run would take
-    for slip within seconds.
+    for slip within seconds. A motor turned against ``robot.directions`` on a robot already
+    rolling shows here first: its encoder reads its wheel's speed reversed, the four disagree at
+    once, and they agree again with that one speed's sign turned back; the stop then names it.
     """
 
     def __init__(self, bank: DriveBank) -> None:
@@ -188,6 +197,10 @@ class SlipWatch:
         self._in_window = 0.0
         self._sampled_at: float | None = None
         self._last_rate = 0.0
+        self._last_measured: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self.intended: Sequence[float] | None = None
+        """The wheel speeds [rad/s] the reference's motion asks for now (the node sets them
+        each period), which name a reversed motor's wheel."""
 
     def check(self, measured: Sequence[float]) -> str | None:
         """One period's measured wheel speeds [rad/s]; the reason to stop, or None.
@@ -217,10 +230,41 @@ class SlipWatch:
             self._in_window = 0.0  # no rounding left over from what was taken out
         self.worst = max(self.worst, self._in_window)
         self._sampled_at, self._last_rate = at, rate
+        self._last_measured = tuple(measured)
         if self.limit is not None and self._in_window > self.limit:
-            return (
-                f"the wheels slipped: the encoders disagree by {1000 * self._in_window:.0f} mm "
-                f"within {self.window:g} s (controller.slip_limit {1000 * self.limit:g} mm): the "
-                "odometry no longer knows where the robot is"
-            )
+            disagree = f"the encoders disagree by {1000 * self._in_window:.0f} mm within "
+            disagree += f"{self.window:g} s (controller.slip_limit {1000 * self.limit:g} mm)"
+            node = self.reversed_node()
+            if node is not None:
+                wheel = self.bank.wheel_of[node].key
+                return (
+                    f"drive node {self.bank.label(node)}: wheel {wheel} turns against "
+                    f"robot.directions (a reversed motor?): {disagree}, and agree with its "
+                    "speed reversed"
+                )
+            lost = "the odometry no longer knows where the robot is"
+            return f"the wheels slipped: {disagree}: {lost}"
         return None
+
+    def reversed_node(self, share: float = REVERSED_SHARE) -> int | None:
+        """The node of the wheel whose speed, reversed in the last measured speeds, leaves at
+        most ``share`` of their disagreement and brings them nearer the ``intended`` speeds by
+        half at least (the one nearest those when several do); None when none does.
+
+        One reversed speed is not enough: in straight motion all four turn alike, and turning
+        back the wheel diagonal to the reversed one also makes the four agree, on a twist
+        nobody asked for. The reference's motion tells the two apart (not the commands: they
+        answer an odometry the reversed reading has already turned)."""
+        measured, intended = self._last_measured, self.intended
+        signs = (1.0, 1.0, -1.0, -1.0)  # FL + FR - RR - RL: the combination slip breaks
+        disagreement = sum(sign * speed for sign, speed in zip(signs, measured, strict=True))
+        if intended is None or disagreement == 0.0:
+            return None
+        best, best_away = None, REVERSED_NEARER * math.dist(measured, intended)
+        for i, speed in enumerate(measured):
+            if abs(disagreement - 2.0 * signs[i] * speed) > share * abs(disagreement):
+                continue  # turned back, it leaves the four disagreeing
+            turned = [-m if j == i else m for j, m in enumerate(measured)]
+            if math.dist(turned, intended) <= best_away:
+                best, best_away = i, math.dist(turned, intended)
+        return None if best is None else self.bank.scenario.robot.node_id(WHEELS[best])

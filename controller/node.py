@@ -418,6 +418,7 @@ class ControllerNode:
         if self.torque_check is not None:
             self._torqued(t, measured)
         sample = self._joined(self.reference(tau))
+        self.slips.intended = self._reference_wheels(sample, theta)
         x, law_time, law_sample, heading = self._law_input(t, tau, (px, py, theta), sample)
         with self._lock:
             decision, (u1, u2, u3) = self.mode.step(law_time, x, requested, law_sample)
@@ -441,6 +442,13 @@ class ControllerNode:
         self.v2 += u2 * h
         self.running_steps += 1
         return row
+
+    def _reference_wheels(self, sample: Sample, theta: float) -> tuple[float, float, float, float]:
+        """The wheel speeds [rad/s] of the reference's motion at ``sample``, in the body frame of
+        heading ``theta`` [rad]."""
+        vx, vy = sample.x[1], sample.y[1]
+        c, s = math.cos(theta), math.sin(theta)
+        return inverse(self.geometry, c * vx + s * vy, c * vy - s * vx, sample.theta[1])
 
     def _read_feedback(
         self,

@@ -112,3 +112,27 @@ def test_a_wheel_pushing_against_the_others_is_named() -> None:
     # stale torques start the window over
     assert check.check(speeds, None) is None and check.check(speeds, tuple(torques)) is None  # type: ignore[arg-type]
     assert WHEELS[2].key == "rr"
+
+
+@pytest.mark.parametrize("model", ["dynamic", "kinematic"])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_reversed_motor_on_a_robot_already_rolling_is_named_not_taken_for_slip(
+    seed: int, model: str
+) -> None:
+    """Started on its path at its speed, the reversed wheel's encoder disagrees with the others
+    at once: the slip watch stops first, and named it 'the wheels slipped' (the circle's seeds on
+    the dynamic plant, 5 of 10) until it asked which wheel, turned back, makes the four agree on
+    the reference's motion."""
+    from mecanum_hil.deploy.tools.fault_table import on_the_path
+
+    name, wheel = (("circle", "fr"), ("line", "rl"), ("circle", "rr"), ("line", "fl"))[seed % 4]
+    scenario = on_the_path(config.shortened(config.load(CONFIG / f"{name}.yaml"), 1.5))
+    changes = {"plant.model": model, "operator.enabled": False, "noise.seed": seed}
+    changes["faults"] = {"plant": {"reversed_wheel": wheel}}
+    run = InProcessRun(config.override(scenario, changes, "test"), None, operator=False)
+    run.run()
+    reason = run.controller.stop_reason
+    assert reason is not None and reason.startswith(f"drive node {NODES[wheel]} ({wheel}): ")
+    assert "reversed motor" in reason and "slipped" not in reason
+    assert run.controller.tau <= 0.5
+    assert run.controller.shutdown.figures()["all_idle"]
