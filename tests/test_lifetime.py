@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -42,15 +44,29 @@ class Run:
             start_new_session=True, env={**os.environ, "RERUN_ANALYTICS": "false"},
         )  # fmt: skip
 
-    def wait_for_rows(self, name: str = "controller.csv", size: int = 20_000) -> None:
-        """Until the run's trace holds some seconds of rows: the drives armed, mid-run."""
+    def wait_running(self, seconds: float = 2.0) -> None:
+        """Until the controller's operator channel says it has run ``seconds`` of the scenario:
+        mid-run, the drives armed, whatever the recorder has written yet (ten nice levels below
+        the run, a loaded machine leaves it writing late: a signal sent once its files grew had
+        found the 20 s run already completed)."""
+        assert self.process.stderr is not None
+        line = self.process.stderr.readline()  # the run's first: its operator channel's address
+        found = re.search(r"tcp://([\d.]+):(\d+)", line)
+        assert found is not None, line
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and self.process.poll() is None:
-            trace = self.out / name
-            if trace.exists() and trace.stat().st_size > size:
-                return
+            try:
+                with socket.create_connection((found[1], int(found[2])), timeout=5) as sock:
+                    sock.sendall(b"STATUS\n")
+                    answer = sock.makefile().readline()
+            except OSError:
+                answer = ""
+            if answer.startswith("OK "):
+                status = json.loads(answer[3:])
+                if status["state"] == "running" and status["t"] >= seconds:
+                    return
             time.sleep(0.1)
-        raise AssertionError(f"no rows in {name} within 60 s")
+        raise AssertionError(f"not running {seconds:g} s into the scenario within 60 s")
 
     def processes(self) -> dict[int, str]:
         """Every process of the run: its session's and its children's (in groups of their own)."""
@@ -103,7 +119,7 @@ def one_line(err: str) -> list[str]:
 )
 def test_a_signal_mid_run_stops_the_drives_and_keeps_every_output(tmp_path, runner, signum, group):
     run = Run(tmp_path, runner)
-    run.wait_for_rows("trace.csv" if runner == "lockstep" else "controller.csv")
+    run.wait_running()
     pids = run.processes()
     if group:
         os.killpg(run.process.pid, signum)
@@ -197,7 +213,7 @@ def test_the_drives_process_killed_during_start_up_is_named_in_the_summary(tmp_p
 
 def test_the_drives_process_killed_mid_run_is_named_and_the_run_ends_without_traceback(tmp_path):
     run = Run(tmp_path, "realtime")
-    run.wait_for_rows()
+    run.wait_running()
     pids = run.processes()
     drives = next(pid for pid, command in pids.items() if "firmware-sim" in command)
     os.kill(drives, signal.SIGKILL)
@@ -213,7 +229,7 @@ def test_the_drives_process_killed_mid_run_is_named_and_the_run_ends_without_tra
 
 def test_a_dead_recorder_is_counted_named_and_stops_the_run(tmp_path):
     run = Run(tmp_path, "realtime", duration=12.0)
-    run.wait_for_rows()
+    run.wait_running()
     pids = run.processes()
     recorder = next(pid for pid, command in pids.items() if "spawn_main" in command)
     os.kill(recorder, signal.SIGKILL)
