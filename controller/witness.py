@@ -59,6 +59,13 @@ heading, where ``controller.imu_heading_limit`` is null."""
 RATIO = (0.8, 1.25)
 """A ratio of the wheels' turn to the body's outside it is named a wrong radius or gear; inside
 it the wheels slip."""
+CHANGED = 1.1
+"""A fast window's ratio of the wheels' turn to the body's beyond this factor of the seconds
+before's is a change: slip, not a wrong radius or gear (whose ratio stays what it was) [-]."""
+TURN_TO_TELL = 0.2
+"""The least the body must have turned over the slow window before a fast disagreement [rad]
+for its ratio to tell slip (a ratio that changed by CHANGED) from a wrong radius or gear (the
+same ratio all along)."""
 SPEED_FOR_RATIO = 0.1
 """The wheels' speed [m/s] above which the body's speed over theirs names a wrong radius."""
 TRACK = 10.0
@@ -348,11 +355,30 @@ class Witness:
         if flip is not None:
             return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
         if body * wheels > 0.0 and not RATIO[0] < wheels / body < RATIO[1]:
+            before = self._turns_before()
+            if (
+                before is not None
+                and RATIO[0] < before < RATIO[1]
+                and not 1.0 / CHANGED < wheels / body / before < CHANGED
+            ):
+                return (
+                    f"{head}: the wheels slip (their turn is {wheels / body:.2f} times the "
+                    f"body's, {before:.2f} times over the seconds before: a wrong radius or gear "
+                    "would turn them alike from the first motion)"
+                )
             return (
                 f"{head}: the wheels' turn is {wheels / body:.2f} times the body's (a wrong "
                 "robot.wheel_radius or robot.gear_ratio?)"
             )
         return f"{head}: the wheels slip"
+
+    def _turns_before(self) -> float | None:
+        """The wheels' turn over the gyroscope's in the slow window (so far) before the fast
+        one, or None where the body turned too little there to tell."""
+        window, h = list(self._long), self.period
+        older = window[: max(0, len(window) - len(self._window))]
+        wheels, body = sum(a for a, _ in older) * h, sum(b for _, b in older) * h
+        return wheels / body if abs(body) >= TURN_TO_TELL else None
 
     def _reversed_wheel(self) -> str | None:
         """The wheel whose reversal explains the gyroscope over the window, or None."""

@@ -141,6 +141,25 @@ def test_a_slip_the_wheels_share_is_named_within_half_a_second():
         assert summary["all_idle"] is True
 
 
+def test_a_low_friction_patch_mid_run_is_named_slip_not_a_wrong_radius():
+    """On the circle started on its path, a patch (mu 0.05) at 4 s: the wheels' turn jumps from
+    about the gyroscope's to 1.3 times it within the fast window, which was named 'a wrong
+    robot.wheel_radius or robot.gear_ratio?' (4 of 5 seeds) until the seconds before were asked:
+    a wrong radius turns the wheels alike from the first motion."""
+    from mecanum_hil.deploy.tools.fault_table import on_the_path
+
+    scenario = on_the_path(config.shortened(config.load(CONFIG / "circle.yaml"), 8.0))
+    patch = {"center": [4.517, -6.603], "radius": 1.0, "friction_coefficient": 0.05}  # at 4 s
+    for seed in range(5):
+        changes = {"operator.enabled": False, "noise.seed": seed, "robot.imu": {"seed": seed}}
+        changes["faults"] = {"seed": seed, "patch": patch}
+        run = InProcessRun(config.override(scenario, changes, "test"), None, operator=False)
+        summary = run.run()
+        reason = summary["stop_reason"]
+        assert reason is not None and "slip" in reason and "wheel_radius" not in reason, reason
+        assert summary["all_idle"] is True
+
+
 def lying(faults, seed, commissioning):
     """config/circle.yaml on a robot its configuration lies about, with an IMU."""
     data = config.shortened(config.load(CONFIG / "circle.yaml"), 12.0).model_dump(mode="json")
