@@ -26,7 +26,7 @@ typecheck: $(STAMP)
 test: lint typecheck
 	$(BIN)/python -m pip check
 	# Two workers: half the suite waits on real-time runs and processes, not on a core.
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal; status=$$?; \
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=15; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; \
 	exit $$status
 
