@@ -22,8 +22,7 @@ from mecanum_hil.controller.trajectories import Sample
 from mecanum_hil.mecanum import config
 from mecanum_hil.mecanum.errors import SingularityError
 from mecanum_hil.mecanum.kinematics import Geometry, inverse
-
-MODE_NAMES = {0: "energy-saving", 1: "dexterous"}
+from mecanum_hil.mecanum.modes import MODE_NAMES
 
 
 class Phase(Enum):

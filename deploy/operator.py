@@ -24,12 +24,14 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 from urllib.parse import urlparse
 
-from mecanum_hil.controller.supervisor import MODE_NAMES
-from mecanum_hil.mecanum import config
 from mecanum_hil.mecanum.errors import ConfigError, MecanumHilError
+from mecanum_hil.mecanum.modes import MODE_NAMES
+
+if TYPE_CHECKING:
+    from mecanum_hil.mecanum import config
 
 log = logging.getLogger(__name__)
 

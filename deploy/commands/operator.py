@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from mecanum_hil.controller.supervisor import MODE_NAMES
 from mecanum_hil.deploy.operator import DEFAULT_URL
+from mecanum_hil.mecanum.modes import MODE_NAMES
 
 ACTIONS = (
     ("status", "print the controller's state"),

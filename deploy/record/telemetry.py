@@ -27,11 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from mecanum_hil.controller.supervisor import MODE_NAMES, SwitchEvent
+from mecanum_hil.controller.supervisor import SwitchEvent
 from mecanum_hil.controller.trajectories import Reference, SigmaSchedule
 from mecanum_hil.mecanum import config
 from mecanum_hil.mecanum.errors import ConfigError
 from mecanum_hil.mecanum.kinematics import WHEELS, wrap_angle
+from mecanum_hil.mecanum.modes import MODE_NAMES
 
 log = logging.getLogger(__name__)
 

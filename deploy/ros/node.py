@@ -28,12 +28,12 @@ import numpy as np
 from mecanum_hil.controller.drive_bank import state_name
 from mecanum_hil.controller.node import NodeState
 from mecanum_hil.controller.replacement import path_refusal
-from mecanum_hil.controller.supervisor import MODE_NAMES
 from mecanum_hil.deploy.lifetime import ignore_group_signals, parent_death_signal
 from mecanum_hil.deploy.record.rings import SharedRing
 from mecanum_hil.deploy.ros.records import RECORD_DTYPE, STATES
 from mecanum_hil.mecanum import config
 from mecanum_hil.mecanum.kinematics import WHEELS, Wheel
+from mecanum_hil.mecanum.modes import MODE_NAMES
 from mecanum_hil.mecanum.protocol import AxisState, error_names
 
 log = logging.getLogger(__name__)
