@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+
+if TYPE_CHECKING:
+    from mecanum_hil.mecanum import config
 
 DEFAULT_CONFIG = "circle"
 """The scenario the bench measures unless told another."""
@@ -73,6 +75,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from mecanum_hil.mecanum import config
+
     scenario = config.load(args.config)
     if args.kill_matrix:
         return _kill_matrix(args, scenario)

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 
 
 def add_parser(subparsers: Any) -> None:
@@ -47,6 +47,6 @@ def value_at(resolved: dict[str, Any], path: str) -> object:
     value: object = resolved
     for key in path.split("."):
         if not isinstance(value, dict) or key not in value:
-            raise config.ConfigError(f"--get {path}: no such key")
+            raise ConfigError(f"--get {path}: no such key")
         value = value[key]
     return value

@@ -10,9 +10,12 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from mecanum_hil.mecanum import catalog, config
+from mecanum_hil.mecanum import catalog
+
+if TYPE_CHECKING:
+    from mecanum_hil.mecanum import config
 
 VIEWERS = ("none", "spawn", "web")
 VIEWER_HELP = "none: write run.rrd; spawn: native viewer; web: web viewer on 127.0.0.1"
@@ -96,6 +99,8 @@ def resolve_builtins(args: argparse.Namespace) -> None:
 
 def scenario(args: argparse.Namespace) -> config.Scenario:
     """The scenario of CONFIG, shortened to ``--duration`` where the command has it."""
+    from mecanum_hil.mecanum import config
+
     loaded = config.load(args.config)
     duration = getattr(args, "duration", None)
     if duration is None:

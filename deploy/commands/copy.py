@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mecanum_hil.mecanum import catalog, config
+from mecanum_hil.mecanum import catalog
+from mecanum_hil.mecanum.errors import ConfigError
 
 
 def add_parser(subparsers: Any) -> None:
@@ -27,13 +28,13 @@ def run(args: argparse.Namespace) -> int:
         builtin = catalog.find(args.name.removesuffix(catalog.SUFFIX))
         if builtin is None:
             names = ", ".join(b.name for b in catalog.builtins())
-            raise config.ConfigError(f"{args.name}: no built-in of that name ({names}, dbc)")
+            raise ConfigError(f"{args.name}: no built-in of that name ({names}, dbc)")
         source = builtin.path
     target = Path(args.dest)
     if target.is_dir():
         target = target / source.name
     if target.exists() and not args.force:
-        raise config.ConfigError(f"{target}: exists (--force replaces it)")
+        raise ConfigError(f"{target}: exists (--force replaces it)")
     target.write_bytes(source.read_bytes())
     print(f"wrote {target}")
     if builtin is not None:

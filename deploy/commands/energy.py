@@ -6,10 +6,12 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+
+if TYPE_CHECKING:
+    from mecanum_hil.mecanum import config
 
 
 def speeds(text: str) -> tuple[float, ...]:
@@ -54,6 +56,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from mecanum_hil.deploy.tools.energy import SPEEDS, as_json, energy_table, format_table
     from mecanum_hil.deploy.tools.saving import saving
+    from mecanum_hil.mecanum import config
 
     scenario = config.load(args.config)
     name = Path(args.config).name

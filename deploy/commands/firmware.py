@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
+
+if TYPE_CHECKING:
+    from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -45,6 +48,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from mecanum_hil.deploy.record.outputs import RunDirectory, make_directory
     from mecanum_hil.deploy.runs.nodes import DrivesOptions, RealtimeDrives
+    from mecanum_hil.mecanum import config
 
     scenario = config.load(args.config)
     address = _bus_options(args)  # refused before the output directory is made
@@ -83,10 +87,10 @@ def _bus_options(args: argparse.Namespace) -> tuple[str, int] | None:
         from mecanum_hil.deploy.slcan.server import parse_address
 
         if args.interface or args.channel:
-            raise config.ConfigError("--slcan-server serves its own bus: no --interface/--channel")
+            raise ConfigError("--slcan-server serves its own bus: no --interface/--channel")
         return parse_address(args.slcan_server)
     if args.serve and args.serve_datagram:
-        raise config.ConfigError("--serve and --serve-datagram: one bus at a time")
+        raise ConfigError("--serve and --serve-datagram: one bus at a time")
     return None
 
 

@@ -10,12 +10,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 
 if TYPE_CHECKING:
     import can
 
     from mecanum_hil.deploy.bus.buslog import BusLog
+    from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -42,6 +43,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mecanum_hil.deploy.tools.identify import format_estimates, identify, write_controller
+    from mecanum_hil.mecanum import config
 
     scenario = config.load(args.config)
     bus_log, tap = _bus_log(args.out)
@@ -98,7 +100,7 @@ def _identify_energy(args: argparse.Namespace, scenario: config.Scenario, tap: A
         try:
             input(f"identify --energy: put the robot {where}, then press Enter ")
         except EOFError:
-            raise config.ConfigError(
+            raise ConfigError(
                 f"identify --energy: no operator to put the robot {where} (stdin closed)"
             ) from None
 

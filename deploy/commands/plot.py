@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 
 
 def add_parser(subparsers: Any) -> None:
@@ -22,11 +22,11 @@ def run(args: argparse.Namespace) -> int:
     directory = Path(args.dir)
     trace_path = directory / TRACE
     if not trace_path.is_file():
-        raise config.ConfigError(f"{directory}: no {TRACE} to plot")
+        raise ConfigError(f"{directory}: no {TRACE} to plot")
     columns, rows = read_trace(trace_path)
     path = save_paper_figure(columns, rows, directory / FIGURE, directory.name)
     if path is None:
-        raise config.ConfigError(f"{trace_path}: no rows to plot")
+        raise ConfigError(f"{trace_path}: no rows to plot")
     print(f"wrote {path}")
     noise_path = save_noise_figure(columns, rows, directory / NOISE_FIGURE, directory.name)
     if noise_path is not None:

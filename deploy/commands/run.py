@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 from mecanum_hil.deploy.commands import common
-from mecanum_hil.mecanum import config
+from mecanum_hil.mecanum.errors import ConfigError
 
 if TYPE_CHECKING:
     from mecanum_hil.deploy.record.outputs import RunDirectory
+    from mecanum_hil.mecanum import config
 
 
 def add_parser(subparsers: Any) -> None:
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = common.ros_scenario(args, common.scenario(args))
     if (args.processes or args.realtime) and args.viewer != "none":
-        raise config.ConfigError(
+        raise ConfigError(
             f"--viewer {args.viewer}: live viewing is for lockstep runs; a real-time run writes "
             "run.rrd when it ends (open it with rerun)"
         )

@@ -6,8 +6,6 @@ import argparse
 import json
 from typing import Any
 
-from mecanum_hil.mecanum import config
-
 
 def add_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser("schema", help="print the JSON schema of scenario files")
@@ -21,7 +19,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mecanum_hil.mecanum import sweep
+    from mecanum_hil.mecanum import config, sweep
     from mecanum_hil.mecanum.reference import SECTIONS, SWEEP_SECTIONS, markdown_reference
 
     if args.markdown:
