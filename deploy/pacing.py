@@ -19,8 +19,6 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
-import numpy as np
-
 log = logging.getLogger(__name__)
 
 COLLECT_EVERY = 0.1
@@ -187,6 +185,8 @@ class LoopTiming:
     def figures(self) -> dict[str, Any]:
         if not self.jitter:
             return {"deadline_misses": self.deadline_misses}
+        import numpy as np  # here: deploy.cli loads this module for every command
+
         values = np.abs(np.array(self.jitter)) * 1000.0
         return {
             "deadline_misses": self.deadline_misses,
