@@ -34,3 +34,5 @@ class Block:
     campaign: Callable[[int, Path | None], tuple[str, list[str]]] | None = None
     cheap: bool = True
     figures: tuple[str, ...] = field(default=())
+    machine_bound: bool = False
+    """Its figures are the machine's (speed, lateness): a new run writes new ones."""

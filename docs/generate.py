@@ -44,6 +44,8 @@ def header(block: Block, stamp: str = "") -> str:
     command = f"`{COMMAND} {block.name}`"
     if block.cheap:
         return f"(written by {command}; a test holds it to the code)\n\n"
+    if block.machine_bound:
+        return f"(written by {command}{stamp}; this machine's figures, not run by the tests)\n\n"
     return f"(written by {command}{stamp}; deterministic, not run by the tests)\n\n"
 
 
@@ -57,6 +59,7 @@ def blocks() -> list[Block]:
         noise_and_compensation,
         plant_cases,
         simulation,
+        speed,
     )
 
     return [
@@ -68,6 +71,7 @@ def blocks() -> list[Block]:
         *frame_loss_cases.BLOCKS,
         *join_cases.BLOCKS,
         *campaigns.BLOCKS,
+        *speed.BLOCKS,
     ]
 
 
@@ -154,7 +158,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     for block in chosen:
         took = seconds
         if block.campaign is not None:
-            tables[block.name], took = run_campaign(block, args.workers, figures)
+            try:
+                tables[block.name], took = run_campaign(block, args.workers, figures)
+            except RuntimeError as error:  # what it reads is not there, or a run failed
+                sys.stderr.write(f"{block.name}: not written: {error}\n")
+                stale.append(block.name)
+                continue
         elif not block.cheap:
             alone, took = produce([block], args.workers, figures)
             tables[block.name] = alone[block.name]

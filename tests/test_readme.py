@@ -181,3 +181,23 @@ def test_the_scenario_reference_has_every_section_of_the_schema():
     assert sections_of(config.Scenario) <= rendered, sections_of(config.Scenario) - rendered
     assert config.Plant in rendered
     assert sections_of(sweep.Sweep) <= rendered | {model for _, model in SWEEP_SECTIONS}
+
+
+def test_the_guest_block_is_read_from_what_make_guest_left(tmp_path):
+    """The guest's boot from guest.log, each test's time from junit.xml (slowest first, a
+    failure counted), the figures its tests recorded."""
+    from docs.figures.speed import guest_table
+
+    (tmp_path / "guest.log").write_text("guest: 6.1.0, booted in 27.73 s (kernel clock), 2 CPUs\n")
+    (tmp_path / "figures.json").write_text('{"command_to_first_frame_s": 32.1}\n')
+    (tmp_path / "junit.xml").write_text(
+        '<testsuites><testsuite name="pytest">'
+        '<testcase classname="a" name="test_fast" time="20.4"/>'
+        '<testcase classname="b" name="test_slow" time="102.6"><failure message="x"/></testcase>'
+        "</testsuite></testsuites>"
+    )
+    rows = guest_table(tmp_path).strip().split("\n")
+    assert rows[2] == "| the guest's boot (its kernel's clock when the suite began) | 27.7 s |"
+    assert rows[3] == "| the suite | 1 of 2 passed in 123 s |"
+    assert rows[4:6] == ["| `test_slow` | 103 s |", "| `test_fast` | 20 s |"]
+    assert rows[6] == "| command to first frame s | 32.10 s |"
