@@ -252,9 +252,9 @@ class SlipWatch:
         half at least (the one nearest those when several do); None when none does.
 
         One reversed speed is not enough: in straight motion all four turn alike, and turning
-        back the wheel diagonal to the reversed one also makes the four agree, on a twist
-        nobody asked for. The reference's motion tells the two apart (not the commands: they
-        answer an odometry the reversed reading has already turned)."""
+        back a wheel of the other axle instead also makes the four agree, on a spin or a
+        sideways motion nobody asked for. The reference's motion tells them apart (not the
+        commands: they answer an odometry the reversed reading has already turned)."""
         measured, intended = self._last_measured, self.intended
         signs = (1.0, 1.0, -1.0, -1.0)  # FL + FR - RR - RL: the combination slip breaks
         disagreement = sum(sign * speed for sign, speed in zip(signs, measured, strict=True))
