@@ -29,11 +29,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return command(argv)
     except KeyboardInterrupt as exc:  # before the command's own handling took over
-        from mecanum_hil.deploy.lifetime import PARENT
+        from mecanum_hil.deploy import lifetime
         from mecanum_hil.mecanum.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
 
         terminated = type(exc).__name__ in ("_TerminatedEarly", "Terminated")
-        if PARENT in os.environ:
+        if lifetime.PARENT in os.environ or lifetime.adopted:
             # A process a run started, ended by the run while it loads: the run says it, once
             # (as deploy.cli does for its children later on).
             return 0 if terminated else EXIT_INTERRUPTED

@@ -48,6 +48,11 @@ def parent_death_signal(signum: int) -> bool:
     return True
 
 
+adopted = False
+"""Whether this process took the role of a run's child (:func:`adopt_child_role`): its end
+while it still loads is the run's to say (``PARENT`` is gone from its environment by then)."""
+
+
 def adopt_child_role(signum: int = signal.SIGTERM) -> bool:
     """In a process a run started (``PARENT`` set): die with the parent.
 
@@ -56,9 +61,11 @@ def adopt_child_role(signum: int = signal.SIGTERM) -> bool:
     child (:func:`start_child` put it in a group of its own): the run's process alone forwards
     what it wants the child to do. Returns whether this process is such a child.
     """
+    global adopted
     parent = os.environ.pop(PARENT, None)
     if parent is None:
         return False
+    adopted = True
     parent_death_signal(signum)
     if parent.isdigit() and os.getppid() != int(parent):
         # The parent died before the request took effect: no signal will come.
