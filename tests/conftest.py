@@ -6,6 +6,7 @@ import copy
 import functools
 import logging
 import os
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -133,3 +134,19 @@ def debug_logging() -> Iterator[None]:
 @pytest.fixture
 def base_data() -> dict[str, Any]:
     return scenario_data()
+
+
+@pytest.fixture(autouse=True)
+def _signals_as_they_were():
+    """What a test leaves of this worker's SIGINT and SIGTERM (a child's code run in-process
+    ignores them; a stop blocks them for a while) is put back after it: every process a later
+    test starts inherits ignored or blocked signals, and a run started so does not hear Ctrl-C
+    (tests/test_lifetime.py's runs had completed with exit 0 after a SIGINT in the full suite)."""
+    group = (signal.SIGINT, signal.SIGTERM)
+    handlers = {signum: signal.getsignal(signum) for signum in group}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    yield
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    for signum, handler in handlers.items():
+        if handler is not None and signal.getsignal(signum) is not handler:
+            signal.signal(signum, handler)
