@@ -136,12 +136,20 @@ def base_data() -> dict[str, Any]:
     return scenario_data()
 
 
+def as_a_terminal_job() -> None:
+    """A ``preexec_fn``: the child starts with SIGINT and SIGTERM at their defaults and
+    unblocked, as a terminal's foreground job does, whatever this process has of them (a shell
+    ignores SIGINT for every job it starts in the background, and an ignored signal stays
+    ignored through exec: a run started so completes through a Ctrl-C)."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
+
+
 @pytest.fixture(autouse=True)
 def _signals_as_they_were():
     """What a test leaves of this worker's SIGINT and SIGTERM (a child's code run in-process
-    ignores them; a stop blocks them for a while) is put back after it: every process a later
-    test starts inherits ignored or blocked signals, and a run started so does not hear Ctrl-C
-    (tests/test_lifetime.py's runs had completed with exit 0 after a SIGINT in the full suite)."""
+    ignores them; a stop blocks them for a while) is put back after it."""
     group = (signal.SIGINT, signal.SIGTERM)
     handlers = {signum: signal.getsignal(signum) for signum in group}
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])

@@ -19,7 +19,7 @@ import yaml
 
 from mecanum_hil.deploy.record.outputs import read_trace
 from mecanum_hil.deploy.tools.kill_matrix import process_table
-from tests.conftest import LOADED_MACHINE, ROOT, scenario_data
+from tests.conftest import LOADED_MACHINE, ROOT, as_a_terminal_job, scenario_data
 from tests.wire import assert_stopped_on_the_wire
 
 
@@ -42,6 +42,7 @@ class Run:
         self.process = subprocess.Popen(
             command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             start_new_session=True, env={**os.environ, "RERUN_ANALYTICS": "false"},
+            preexec_fn=as_a_terminal_job,
         )  # fmt: skip
 
     def wait_running(self, seconds: float = 2.0) -> None:

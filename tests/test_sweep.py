@@ -15,6 +15,7 @@ from mecanum_hil.deploy.cli import main
 from mecanum_hil.deploy.tools import campaign
 from mecanum_hil.deploy.tools.sweep import Cluster, connect, run_plan, run_task
 from mecanum_hil.mecanum import sweep
+from tests.conftest import as_a_terminal_job
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -307,14 +308,12 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     out = tmp_path / "out"
     command = [str(BIN / "mecanum-hil"), "sweep", str(path), "--out", str(out), "--workers", "1",
                "--keep-runs"]  # fmt: skip
-    # As a terminal's foreground job: SIGINT at its default even if this test runs in a job
-    # started in the background by a shell, which ignores SIGINT for all its children.
     process = subprocess.Popen(
         command,
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=as_a_terminal_job,
     )
     try:
         deadline = time.monotonic() + 120
