@@ -71,6 +71,15 @@ SPEED_FOR_RATIO = 0.1
 TRACK = 10.0
 """The time constant the offsets are tracked with while running [s]: slow beside a fault's
 half second, quick beside the bias instability's drift."""
+_DAMPING = 1.0 / TAU**2 - 4.0 / (TAU * TRACK)
+assert _DAMPING > 0.0, "TAU and TRACK must leave the velocity loop overdamped"
+VELOCITY_POLES = (
+    (-1.0 / TAU + math.sqrt(_DAMPING)) / 2.0,
+    (-1.0 / TAU - math.sqrt(_DAMPING)) / 2.0,
+)
+"""[1/s] The roots of s^2 + s/TAU + 1/(TAU TRACK): the velocity's difference and the tracked
+accelerometer offset together, a second-order loop."""
+assert min(abs(p + 1.0 / TRACK) for p in VELOCITY_POLES) > 1e-3, "a pole at the tracking's"
 LAG = 0.03
 """How far apart in time the encoders' speeds and the gyroscope's mean may see the same motion
 [s]: the drives' velocity estimate and the sensor's output interval, with a margin."""
@@ -140,6 +149,9 @@ class Witness:
         self.worst_slow_heading = 0.0
         """The largest slow disagreement beyond its slack [rad]."""
         self._velocity: tuple[float, float] | None = None
+        self._fastest = 0.0
+        """The wheels' largest speed yet [m/s]: what turns the gyroscope's offset into the
+        velocity's."""
         self._gyro = 0.0
         self.yaw_rate: float | None = None
         """The gyroscope's yaw rate, its offset removed, at the last check [rad/s]; None when
@@ -201,14 +213,15 @@ class Witness:
         # the offsets tracked on: what the sensor keeps saying beyond the wheels, slowly
         self.gyro_offset += (gyro - w_wheels) * h / TRACK
         self.heading += gyro * h
-        unknown = self._unknown(t)
-        drift = self._heading_drift(w_wheels, gyro, speeds, unknown)
-        slow = self._slow(w_wheels, gyro, unknown)
+        # an offset not yet tracked out is largest at a window's start: its share there
+        drift = self._heading_drift(w_wheels, gyro, speeds, self._unknown(t - WINDOW))
+        slow = self._slow(w_wheels, gyro, self._unknown(t - LONG_WINDOW))
         # the wheels slip where the heading they disagree by is beyond half its limit: the
         # odometry then takes its heading from the gyroscope
         self.slipping = abs(drift) > 0.5 * (self.heading_limit or FUSE)
         self.gyro_periods += self.slipping
-        e1, e2, apart = self._body_velocity(sample, gyro, v1, v2, unknown)
+        self._fastest = max(self._fastest, math.hypot(v1, v2))
+        e1, e2, apart = self._body_velocity(sample, gyro, v1, v2, self._offset_response(t))
         window = self._window
         if (
             self.heading_limit is not None
@@ -236,11 +249,17 @@ class Witness:
         return drift
 
     def _body_velocity(
-        self, sample: ImuSample, gyro: float, v1: float, v2: float, unknown: float
+        self,
+        sample: ImuSample,
+        gyro: float,
+        v1: float,
+        v2: float,
+        response: tuple[float, float],
     ) -> tuple[float, float, float]:
         """The body's velocity from the specific force, drawn toward the wheels' (v1, v2) [m/s],
         the accelerometer's offset tracked on: (e1, e2 [m/s], how far apart from the wheels'
-        beyond what the lag and the offsets still ``unknown`` explain [m/s])."""
+        beyond what the lag and the offsets not calibrated explain [m/s]); ``response`` [s]
+        the loop's to offsets of 1 m/s^2 by now (:meth:`_offset_response`)."""
         h = self.period
         if self._velocity is None:
             self._velocity = (v1, v2)
@@ -252,7 +271,11 @@ class Witness:
         o1, o2 = self.accel_offset
         self.accel_offset = (o1 + (e1 - v1) / TAU * h / TRACK, o2 + (e2 - v2) / TAU * h / TRACK)
         # likewise an acceleration shows as up to LAG times it between the two velocities
-        slack = LAG * math.hypot(ax, ay) + unknown * self.imu.accel_offset * TAU
+        # offsets drawn on both axes, and the gyroscope's turning the velocity by its own
+        accel, turned = response
+        offsets = math.sqrt(2.0) * self.imu.accel_offset * accel
+        offsets += self.imu.gyro_offset * self._fastest * turned
+        slack = LAG * math.hypot(ax, ay) + offsets
         apart = max(0.0, math.hypot(e1 - v1, e2 - v2) - slack)
         self.worst_velocity = max(self.worst_velocity, apart)
         return e1, e2, apart
@@ -327,10 +350,21 @@ class Witness:
 
     def _unknown(self, t: float) -> float:
         """The share of the sensor's largest offsets still unknown at t [s]: none once
-        calibrated at rest; else what the tracking has not yet taken out."""
+        calibrated at rest; else what the tracking has not yet taken out (all of it before the
+        first running period)."""
         if self.calibrated or self._started is None:
             return 0.0
-        return math.exp(-(t - self._started) / TRACK)
+        return math.exp(-max(0.0, t - self._started) / TRACK)
+
+    def _offset_response(self, t: float) -> tuple[float, float]:
+        """[s] The velocity's difference at t [s] per 1 m/s^2 of offset not calibrated at rest,
+        from nothing at the first running period: (an accelerometer's, a constant: the loop's
+        step response; the gyroscope's times the speed, decaying with TRACK as it is tracked
+        out: the loop's response to that); (0, 0) once calibrated."""
+        if self.calibrated or self._started is None:
+            return 0.0, 0.0
+        age = t - self._started
+        return _loop_response(age, 0.0), abs(_loop_response(age, 1.0 / TRACK))
 
     def _body_force(self, sample: ImuSample, gyro: float) -> tuple[float, float]:
         """The specific force at the centre of the wheels, body frame, offsets removed."""
@@ -409,6 +443,19 @@ class Witness:
             "heading": self.heading,
             "gyro_heading_periods": self.gyro_periods,
         }
+
+
+def _loop_response(age: float, decay: float) -> float:
+    """[s] The velocity's difference ``age`` [s] after an offset of 1 m/s^2 that decays at
+    ``decay`` [1/s] appeared: its transfer s / ((s - p1)(s - p2)) (VELOCITY_POLES) times
+    1 / (s + decay), summed over the residues."""
+    p1, p2 = VELOCITY_POLES
+    a = -decay
+    return (
+        a / ((a - p1) * (a - p2)) * math.exp(a * age)
+        + p1 / ((p1 - a) * (p1 - p2)) * math.exp(p1 * age)
+        + p2 / ((p2 - a) * (p2 - p1)) * math.exp(p2 * age)
+    )
 
 
 def reversed_wheel(

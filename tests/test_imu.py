@@ -212,3 +212,35 @@ def test_commissioning_finds_a_wrong_radius_before_the_run(lie):
 def test_commissioning_passes_a_robot_as_configured():
     summary, _ = lying(None, 3, commissioning=True)
     assert summary["ended_by"] == "completed"
+
+
+def test_an_imu_never_calibrated_at_rest_allows_for_its_largest_offsets_and_no_more():
+    """Started rolling (never at rest), the offsets are learnt on the move: the velocity's
+    difference and the tracked accelerometer offset answer an offset as a second-order loop,
+    peaking near 0.83 s times it at 2.7 s, later than the first-order decay the slack had
+    assumed (the circle started on its path stopped at 2.39 s on seed 2, fault-free), and the
+    gyroscope's offset, tracked out with TRACK, turns the velocity by its share. Both at the
+    datasheet's largest (the accelerometer's on both axes) raise no alarm in a minute, and the
+    difference they make reaches the bound's 99 %: the bound is the loop's, not a margin."""
+    from mecanum_hil.controller.witness import Witness
+    from mecanum_hil.mecanum.kinematics import inverse
+
+    scenario = config.shortened(config.load(CONFIG / "circle.yaml"), 8.0)
+    scenario = config.override(scenario, {"robot.imu": {"seed": 0}}, "test")
+    imu = scenario.robot.imu
+    witness = Witness(scenario, scenario.robot.geometry)
+    h, speed = scenario.period, 1.0
+    speeds = inverse(scenario.robot.geometry, speed, 0.0, 0.0)  # straight on: no acceleration
+    offset = imu.accel_offset
+    widest = 0.0
+    for n in range(round(60.0 / h)):
+        t = n * h
+        witness.view.receive(ImuSample(imu.gyro_offset, offset, offset, n % 256, 0, t), t)
+        assert witness.check(t, speeds) is None, t
+        e1, e2 = witness._velocity
+        accel, turned = witness._offset_response(t + h)  # the velocity is a period ahead
+        bound = math.sqrt(2.0) * offset * accel + imu.gyro_offset * speed * turned
+        if t > 0.1:  # past the first periods' discretization (LAG's allowance)
+            widest = max(widest, math.hypot(e1 - speed, e2) / bound)
+    assert witness.worst_velocity == 0.0
+    assert 0.99 < widest <= 1.0
