@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from mecanum_hil.deploy.cli import main
 
 
@@ -49,7 +51,7 @@ def test_bench_quick_reports_every_figure(tmp_path, capsys):
     ros = results["ros"]
     if "skipped" not in ros:
         row = ros["100"]
-        assert set(row) == {"without", "ros", "ros_stalled_reader", "p99_ratio"}
+        assert set(row) == {"without", "ros", "ros_stalled_reader", "p99_runs", "p99_ratio"}
         for variant in ("without", "ros", "ros_stalled_reader"):
             assert {"jitter_ms", "deadline_misses", "cpu_us_per_period"} <= set(row[variant])
         assert row["ros"]["published_odom"] and row["without"]["published_odom"] is None
@@ -87,3 +89,26 @@ def test_the_kernel_accounts_a_busy_child_and_its_threads():
         child.kill()
         child.wait()
     assert cpu_seconds(child.pid) is None  # gone: no figure, no error
+
+
+def test_the_ros_rows_compare_the_medians_of_runs_taken_in_turn():
+    from mecanum_hil.deploy.tools.ros_bench import _row, format_ros
+
+    def run(p99):
+        return {"jitter_ms": {"p50": 0.1, "p99": p99}, "deadline_misses": 0,
+                "cpu_us_per_period": {}, "ros_dropped": 0, "published_odom": 1}  # fmt: skip
+
+    runs = {
+        "without": [run(1.0), run(9.0), run(1.2)],  # one run beside a host's stall
+        "ros": [run(1.1), run(1.3), run(1.0)],
+        "ros_stalled_reader": [run(1.3), run(1.1), run(8.0)],
+    }
+    row = _row(runs)
+    assert row["p99_runs"]["without"] == [1.0, 1.2, 9.0]
+    assert row["without"]["jitter_ms"]["p99"] == 1.2 and row["ros"]["jitter_ms"]["p99"] == 1.1
+    assert row["p99_ratio"] == pytest.approx(1.3 / 1.2)
+    lines = format_ros({"duration": 20.0, "repeats": 3, "100": row})
+    assert lines[-1] == (
+        "   100 Hz  p99 ratio 1.08 (medians of without 1.000 1.200 9.000, ros 1.000 1.100 1.300, "
+        "ros_stalled_reader 1.100 1.300 8.000)"
+    )

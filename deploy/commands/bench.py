@@ -50,6 +50,13 @@ def add_parser(subparsers: Any) -> None:
         help="--ros: seconds of each run",
     )
     parser.add_argument(
+        "--ros-repeats",
+        type=common.whole(1, 20),
+        default=1,
+        metavar="N",
+        help="--ros: the three runs at each rate this many times in turn, the medians compared",
+    )
+    parser.add_argument(
         "--kill-matrix",
         action="store_true",
         help="kill each process of each real-time runner (SIGKILL) at seeded random instants "
@@ -83,7 +90,13 @@ def run(args: argparse.Namespace) -> int:
     if args.ros:
         from mecanum_hil.deploy.tools.ros_bench import bench_ros, format_ros
 
-        ros = bench_ros(scenario, [100.0, 500.0], args.ros_duration, args.realtime_priority)
+        ros = bench_ros(
+            scenario,
+            [100.0, 500.0],
+            args.ros_duration,
+            args.realtime_priority,
+            args.ros_repeats,
+        )
         print("\n".join(format_ros(ros)))
         common.write_json(args.json, {"ros": ros})
         return 0

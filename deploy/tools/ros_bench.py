@@ -10,6 +10,7 @@ import contextlib
 import functools
 import multiprocessing
 import os
+import statistics
 import tempfile
 import time
 from collections.abc import Iterator
@@ -95,41 +96,78 @@ def _figures(summary: dict[str, Any]) -> dict[str, Any]:
 
 
 def bench_ros(
-    scenario: config.Scenario, rates: list[float], duration: float, priority: int | None = None
+    scenario: config.Scenario,
+    rates: list[float],
+    duration: float,
+    priority: int | None = None,
+    repeats: int = 1,
 ) -> dict[str, Any]:
-    """The three variants at each of ``rates`` [Hz], ``duration`` [s] each; ``p99_ratio``:
-    the stalled reader's run's p99 lateness over the run's without --ros."""
+    """The three variants at each of ``rates`` [Hz], ``duration`` [s] each, ``repeats`` times
+    in turn (the host's stalls come and go: one pair of runs tells them apart from the reader
+    poorly); each variant's figures are its median run's by p99, ``p99_runs`` every run's p99,
+    ``p99_ratio`` the stalled reader's median p99 over the median of the runs without --ros."""
     from mecanum_hil.deploy.ros import missing
-    from mecanum_hil.deploy.tools.bench import _at_rate, machine_load, realtime_run
+    from mecanum_hil.deploy.tools.bench import _at_rate, machine_load
 
     absent = missing()
     if absent:
         return {"skipped": f"ROS 2's wheels are not installed ({', '.join(absent)})"}
-    results: dict[str, Any] = {"duration": duration, "machine_before": machine_load()}
+    results: dict[str, Any] = {
+        "duration": duration,
+        "repeats": repeats,
+        "machine_before": machine_load(),
+    }
     with ros_environment(), tempfile.TemporaryDirectory(prefix="mecanum-ros-bench-") as tmp:
         for rate in rates:
             at_rate = _at_rate(scenario, rate, duration, priority)
-            row: dict[str, Any] = {}
-            row["without"] = _figures(realtime_run(at_rate, Path(tmp) / f"{rate:g}-without"))
-            row["ros"] = _figures(
-                realtime_run(_with_ros(at_rate, 0.0), Path(tmp) / f"{rate:g}-ros", ros=True)
-            )
-            with stalled(at_rate.ros.namespace) as pid:
-                reader = {pid}
-                row["ros_stalled_reader"] = _figures(
-                    realtime_run(
-                        _with_ros(at_rate, STALL_WAIT),
-                        Path(tmp) / f"{rate:g}-stalled",
-                        exclude=functools.partial(set, reader),
-                        ros=True,
-                    )
-                )
-            base = (row["without"]["jitter_ms"] or {}).get("p99")
-            stalled_p99 = (row["ros_stalled_reader"]["jitter_ms"] or {}).get("p99")
-            row["p99_ratio"] = stalled_p99 / base if base and stalled_p99 is not None else None
-            results[f"{rate:g}"] = row
+            runs: dict[str, list[dict[str, Any]]] = {variant: [] for variant in VARIANTS}
+            for n in range(repeats):
+                for variant, figures in _variants(at_rate, Path(tmp) / f"{rate:g}-{n}").items():
+                    runs[variant].append(figures)
+            results[f"{rate:g}"] = _row(runs)
     results["machine_after"] = machine_load()
     return results
+
+
+def _variants(at_rate: config.Scenario, out: Path) -> dict[str, dict[str, Any]]:
+    """One run of each variant, in VARIANTS' order, their directories under ``out``."""
+    from mecanum_hil.deploy.tools.bench import realtime_run
+
+    figures = {"without": _figures(realtime_run(at_rate, out / "without"))}
+    figures["ros"] = _figures(realtime_run(_with_ros(at_rate, 0.0), out / "ros", ros=True))
+    with stalled(at_rate.ros.namespace) as pid:
+        reader = {pid}
+        figures["ros_stalled_reader"] = _figures(
+            realtime_run(
+                _with_ros(at_rate, STALL_WAIT),
+                out / "stalled",
+                exclude=functools.partial(set, reader),
+                ros=True,
+            )
+        )
+    return figures
+
+
+def _p99(figures: dict[str, Any]) -> float | None:
+    p99 = (figures["jitter_ms"] or {}).get("p99")
+    return None if p99 is None else float(p99)
+
+
+def _row(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """A rate's row: each variant's median run, every run's p99, the ratio of the medians."""
+    row: dict[str, Any] = {}
+    p99s: dict[str, list[float]] = {}
+    for variant, figures in runs.items():
+        measured = [f for f in figures if _p99(f) is not None]
+        p99s[variant] = sorted(p for f in measured if (p := _p99(f)) is not None)
+        ranked = sorted(measured, key=lambda f: _p99(f) or 0.0) or figures
+        row[variant] = ranked[(len(ranked) - 1) // 2]
+    row["p99_runs"] = p99s
+    base, reader = p99s["without"], p99s["ros_stalled_reader"]
+    row["p99_ratio"] = (
+        statistics.median(reader) / statistics.median(base) if base and reader else None
+    )
+    return row
 
 
 def format_ros(results: dict[str, Any]) -> list[str]:
@@ -157,5 +195,15 @@ def format_ros(results: dict[str, Any]) -> list[str]:
                 + ("" if not v["ros_dropped"] else f"  dropped {v['ros_dropped']}")
             )
         ratio = row["p99_ratio"]
-        lines.append(f"  {rate:>4} Hz  p99 ratio {'-' if ratio is None else f'{ratio:.2f}'}")
+        text = f"  {rate:>4} Hz  p99 ratio {'-' if ratio is None else f'{ratio:.2f}'}"
+        if results.get("repeats", 1) > 1:
+            text += (
+                " (medians of "
+                + ", ".join(
+                    f"{variant} {' '.join(f'{p:.3f}' for p in row['p99_runs'][variant])}"
+                    for variant in VARIANTS
+                )
+                + ")"
+            )
+        lines.append(text)
     return lines
