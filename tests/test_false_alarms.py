@@ -101,7 +101,7 @@ def detection(**figures: object) -> Detection:
     return Detection(**values)  # type: ignore[arg-type]
 
 
-def test_target_8_is_missed_by_a_late_or_wrong_stop_and_by_a_run_that_drifts_unstopped() -> None:
+def test_target_8_is_missed_by_a_wrong_stop_a_late_one_off_bound_and_a_drift_unstopped() -> None:
     assert target_misses("f", [detection()]) == []
     assert target_misses("f", [detection(off_path=0.017)]) == []  # 2 x 4 mm + 1 cm = 18 mm
     assert len(target_misses("f", [detection(off_path=0.019)])) == 1
@@ -109,6 +109,10 @@ def test_target_8_is_missed_by_a_late_or_wrong_stop_and_by_a_run_that_drifts_uns
     stopped = {"ended_by": "stopped", "action": "stop", "reason": "x", "off_path": 0.3}
     assert target_misses("f", [detection(**stopped, right=True, delay=0.4)]) == []
     assert len(target_misses("f", [detection(**stopped, right=True, delay=0.6)])) == 1
+    # late, but the run had tracked within its bound until the stop
+    tracked = {**stopped, "off_path": 0.017}
+    assert target_misses("f", [detection(**tracked, right=True, delay=0.9)]) == []
+    assert len(target_misses("f", [detection(**tracked, right=False, delay=0.9)])) == 1
     assert len(target_misses("f", [detection(**stopped, right=False, delay=0.1)])) == 1
 
 

@@ -364,7 +364,9 @@ def detection_table(
 
 def target_misses(name: str, runs: list[Detection]) -> list[str]:
     """Issue 27's target 8 for each run: within twice its fault-free error and 1 cm, or stopped
-    within 0.5 s naming the right cause; a line for each run that misses it."""
+    within 0.5 s naming the right cause; a line for each run that misses it. A stop that names
+    the right cause later than 0.5 s meets it where the run had stayed within the bound until
+    then (the fault moved it no further than that); any stop naming a wrong cause misses it."""
     misses = []
     for run in runs:
         bound = 2.0 * run.off_path_free + 0.01
@@ -374,7 +376,9 @@ def target_misses(name: str, runs: list[Detection]) -> list[str]:
                 f"{name}, seed {run.seed}: {run.ended_by}{warned}, "
                 f"{1000 * run.off_path:.0f} mm off the path (bound {1000 * bound:.0f} mm)"
             )
-        elif run.action == "stop" and (not run.right or (run.delay or 0.0) > 0.5):
+        elif run.action == "stop" and (
+            not run.right or ((run.delay or 0.0) > 0.5 and run.off_path > bound)
+        ):
             misses.append(
                 f"{name}, seed {run.seed}: stopped after {run.delay or 0.0:.2f} s, "
                 f"{'right' if run.right else 'wrong'} cause: {run.reason}"
