@@ -66,6 +66,9 @@ TURN_TO_TELL = 0.2
 """The least the body must have turned over the slow window before a fast disagreement [rad]
 for its ratio to tell slip (a ratio that changed by CHANGED) from a wrong radius or gear (the
 same ratio all along)."""
+RADIUS_HINT = 0.05
+"""A ratio of the wheels' turn to the body's this far from 1 or farther may be a wrong radius
+or gear (commissioning's own bound, controller/commissioning.py's RATIO_LIMIT) [-]."""
 SPEED_FOR_RATIO = 0.1
 """The wheels' speed [m/s] above which the body's speed over theirs names a wrong radius."""
 TRACK = 10.0
@@ -388,23 +391,33 @@ class Witness:
         flip = self._reversed_wheel()
         if flip is not None:
             return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
-        if body * wheels > 0.0 and not RATIO[0] < wheels / body < RATIO[1]:
-            before = self._turns_before()
-            if (
-                before is not None
-                and RATIO[0] < before < RATIO[1]
-                and not 1.0 / CHANGED < wheels / body / before < CHANGED
-            ):
-                return (
-                    f"{head}: the wheels slip (their turn is {wheels / body:.2f} times the "
-                    f"body's, {before:.2f} times over the seconds before: a wrong radius or gear "
-                    "would turn them alike from the first motion)"
-                )
-            return (
-                f"{head}: the wheels' turn is {wheels / body:.2f} times the body's (a wrong "
-                "robot.wheel_radius or robot.gear_ratio?)"
-            )
+        if body * wheels > 0.0 and abs(wheels / body - 1.0) > RADIUS_HINT:
+            return f"{head}: {self._ratio_cause(wheels / body)}"
         return f"{head}: the wheels slip"
+
+    def _ratio_cause(self, ratio: float) -> str:
+        """The likely cause of the wheels' turning ``ratio`` times the body's over the fast
+        window: slip where the seconds before turned them alike and the ratio changed by
+        CHANGED since; a wrong radius or gear where it stayed, or where it is beyond RATIO
+        (slip does not last so); both where the body turned too little before to tell."""
+        before = self._turns_before()
+        changed = before is not None and not 1.0 / CHANGED < ratio / before < CHANGED
+        if changed and before is not None and RATIO[0] < before < RATIO[1]:
+            return (
+                f"the wheels slip (their turn is {ratio:.2f} times the body's, {before:.2f} "
+                "times over the seconds before: a wrong radius or gear would turn them alike "
+                "from the first motion)"
+            )
+        if before is None and RATIO[0] < ratio < RATIO[1]:
+            return (
+                f"the wheels' turn is {ratio:.2f} times the body's: the wheels slip, or robot."
+                "wheel_radius or robot.gear_ratio is off (the body turned too little before "
+                "to tell)"
+            )
+        return (
+            f"the wheels' turn is {ratio:.2f} times the body's (a wrong robot.wheel_radius or "
+            "robot.gear_ratio?)"
+        )
 
     def _turns_before(self) -> float | None:
         """The wheels' turn over the gyroscope's in the slow window (so far) before the fast

@@ -194,8 +194,7 @@ def test_a_configuration_that_lies_about_the_robot_is_stopped_near_the_start(lie
     for seed in range(5):
         summary, off = lying(faults, seed, commissioning=False)
         assert summary["stop_reason"] is not None and "IMU" in summary["stop_reason"], seed
-        if lie != "wheel radius 10 % larger":  # named by its ratio where it is clear
-            assert named in summary["stop_reason"], summary["stop_reason"]
+        assert named in summary["stop_reason"], summary["stop_reason"]
         assert summary["stop_time"] < 3.0 and off < 0.1 and summary["all_idle"] is True
 
 
