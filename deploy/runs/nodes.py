@@ -439,8 +439,9 @@ class RealtimeDrives:
                 TruthPublisher(self.scenario, start), TruthPublisher.close
             )
         try:
-            with termination_as_interrupt():
-                paced_loop(self.tick, start, self._step)
+            # No automatic collection here either: a full one took 23-36 ms on a quiet host.
+            with termination_as_interrupt(), quiet_collector():
+                paced_loop(self.tick, start, self._step, collect_every=COLLECT_EVERY)
         finally:
             if self.plant_file is not None:
                 self.plant_file.close()
