@@ -222,7 +222,7 @@ class DriveBank:
         """What the body IMU last sent, when the robot has one."""
         self._imu_codec: ImuCodec | None = None
         if robot.imu is not None:
-            self.imu, self._imu_codec = ImuView(), ImuCodec()
+            self.imu, self._imu_codec = ImuView(period=1.0 / robot.imu.rate_hz), ImuCodec()
             filters.append(
                 can.typechecking.CanFilter(
                     can_id=self._imu_codec.can_id, can_mask=0x1FFFFFFF, extended=True

@@ -90,8 +90,16 @@ LAG = 0.03
 
 @dataclass
 class ImuView:
-    """What the controller last heard from the IMU."""
+    """What the controller last heard from the IMU, and the specific force it integrated.
 
+    Each sample is integrated once, over the sensor's output intervals since the one before (its
+    counter's step): the controller's periods and the sensor's are not in phase on a real bus,
+    and a period that found two samples or none (a quarter of them each in real time) had
+    counted the last one's force for one period, a velocity error of the force's jumps times a
+    period each time."""
+
+    period: float = 0.01
+    """The sensor's output interval [s] (1 / robot.imu.rate_hz)."""
     sample: ImuSample | None = None
     at: float | None = None
     """Host time of the last sample [s]."""
@@ -100,15 +108,30 @@ class ImuView:
     """Samples the counter says were lost."""
     faulty: int = 0
     """Samples with a status other than 0."""
+    impulse: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """(accel_x, accel_y integrated [m/s], the time they cover [s]) since the last ``take``."""
 
     def receive(self, sample: ImuSample, t: float) -> None:
+        steps = 1
         if self.sample is not None:
-            self.lost += (sample.counter - self.sample.counter - 1) % 256
+            steps = (sample.counter - self.sample.counter) % 256
+            self.lost += (steps - 1) % 256
         if sample.status != 0:
             self.faulty += 1
             return
+        span = steps * self.period
+        impulse = self.impulse
+        impulse[0] += sample.accel_x * span
+        impulse[1] += sample.accel_y * span
+        impulse[2] += span
         self.sample, self.at = sample, t
         self.received += 1
+
+    def take(self) -> tuple[float, float, float]:
+        """The impulse since the last call: (x, y [m/s], the time [s]); then none."""
+        x, y, span = self.impulse
+        self.impulse = [0.0, 0.0, 0.0]
+        return x, y, span
 
 
 @dataclass
@@ -135,7 +158,7 @@ class Witness:
         settings = scenario.controller
         self.heading_limit = settings.imu_heading_limit
         self.slip_limit = settings.imu_slip_limit
-        self.view = ImuView()
+        self.view = ImuView(period=1.0 / imu.rate_hz)
         self._rest = _Rest()
         self.gyro_offset = 0.0
         self.accel_offset = (0.0, 0.0)
@@ -175,6 +198,7 @@ class Witness:
         """The wheels (almost) rest at t [s], at ``speeds`` [rad/s]: what the sample measures
         beyond what the wheels turn the robot by is the gyroscope's offset, and its specific
         force beyond the wheels' change of velocity the accelerometer's."""
+        self.view.take()  # the velocity is integrated from the first running period on
         sample = self._fresh(t)
         if sample is None:
             return
@@ -264,12 +288,14 @@ class Witness:
         beyond what the lag and the offsets not calibrated explain [m/s]); ``response`` [s]
         the loop's to offsets of 1 m/s^2 by now (:meth:`_offset_response`)."""
         h = self.period
-        if self._velocity is None:
+        if self._velocity is None:  # from the wheels' velocity at the first running period
             self._velocity = (v1, v2)
+            self.view.take()
         ax, ay = self._body_force(sample, gyro)
+        dv1, dv2 = self._body_impulse(gyro)
         e1, e2 = self._velocity
-        e1 += h * (ax + gyro * e2 + (v1 - e1) / TAU)
-        e2 += h * (ay - gyro * e1 + (v2 - e2) / TAU)
+        e1 += dv1 + h * (gyro * e2 + (v1 - e1) / TAU)
+        e2 += dv2 + h * (-gyro * e1 + (v2 - e2) / TAU)
         self._velocity = (e1, e2)
         o1, o2 = self.accel_offset
         self.accel_offset = (o1 + (e1 - v1) / TAU * h / TRACK, o2 + (e2 - v2) / TAU * h / TRACK)
@@ -304,10 +330,18 @@ class Witness:
             return f"{head}: wheel {flip} turns against robot.directions (a reversed motor?)"
         wheels, body = math.hypot(*wheels_velocity), math.hypot(*body_velocity)
         if wheels > SPEED_FOR_RATIO and not RATIO[0] < body / wheels < RATIO[1]:
-            return (
-                f"{head}: the body moves {body / wheels:.2f} times as fast as the wheels say "
-                "(a wrong robot.wheel_radius or robot.gear_ratio?)"
-            )
+            ratio = f"{head}: the body moves {body / wheels:.2f} times as fast as the wheels say"
+            # a radius or gear scales the turn as it does the speed: turns that agreed before
+            # say the configuration is right and this is slip
+            before = self._turns_before()
+            if before is None:
+                return f"{ratio} (the wheels slip, or robot.wheel_radius or gear_ratio is off?)"
+            if abs(before - 1.0) < RADIUS_HINT:
+                return (
+                    f"{ratio}: the wheels slip together (their turn was {before:.2f} times the "
+                    "body's over the seconds before, as with the right radius)"
+                )
+            return f"{ratio} (a wrong robot.wheel_radius or robot.gear_ratio?)"
         return f"{head}: the wheels slip together (a low-friction patch, a push)"
 
     def _slow(self, wheels: float, gyro: float, unknown: float) -> str | None:
@@ -368,6 +402,17 @@ class Witness:
             return 0.0, 0.0
         age = t - self._started
         return _loop_response(age, 0.0), abs(_loop_response(age, 1.0 / TRACK))
+
+    def _body_impulse(self, gyro: float) -> tuple[float, float]:
+        """The specific force the samples since the last period integrate to, at the centre of
+        the wheels, body frame, offsets removed [m/s] (:meth:`_body_force`, over their time)."""
+        x, y, span = self.view.take()
+        fx = x - self.accel_offset[0] * span
+        fy = y - self.accel_offset[1] * span
+        c, s = math.cos(self.imu.yaw), math.sin(self.imu.yaw)
+        px, py = self.imu.position
+        turning = gyro * gyro * span
+        return c * fx - s * fy + turning * px, s * fx + c * fy + turning * py
 
     def _body_force(self, sample: ImuSample, gyro: float) -> tuple[float, float]:
         """The specific force at the centre of the wheels, body frame, offsets removed."""

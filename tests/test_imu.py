@@ -237,9 +237,33 @@ def test_an_imu_never_calibrated_at_rest_allows_for_its_largest_offsets_and_no_m
         witness.view.receive(ImuSample(imu.gyro_offset, offset, offset, n % 256, 0, t), t)
         assert witness.check(t, speeds) is None, t
         e1, e2 = witness._velocity
-        accel, turned = witness._offset_response(t + h)  # the velocity is a period ahead
+        accel, turned = witness._offset_response(t)
         bound = math.sqrt(2.0) * offset * accel + imu.gyro_offset * speed * turned
         if t > 0.1:  # past the first periods' discretization (LAG's allowance)
             widest = max(widest, math.hypot(e1 - speed, e2) / bound)
     assert witness.worst_velocity == 0.0
     assert 0.99 < widest <= 1.0
+
+
+def test_each_sample_is_integrated_once_however_its_frames_fall_in_the_periods():
+    """A jolt (+1 then -1 m/s^2, one sample each) changes the body's velocity by nothing.
+    Two samples in one period and none in the next, as a real bus brings them a quarter of the
+    time: each is integrated over its own interval, the lost one's over two. Counting the last
+    sample for a period had left -0.02 m/s here; in real time it made the velocity check stop
+    config/circle.yaml at 50 mm/s apart, fault-free."""
+    from mecanum_hil.controller.witness import Witness
+
+    scenario = config.shortened(config.load(CONFIG / "circle.yaml"), 8.0)
+    scenario = config.override(scenario, {"robot.imu": {"seed": 0}}, "test")
+    witness = Witness(scenario, scenario.robot.geometry)
+    view, h = witness.view, scenario.period
+    rest = (0.0, 0.0, 0.0, 0.0)
+    forces = {0: 0.0, 1: 1.0, 2: -1.0, 3: 0.0, 5: 0.0, 6: 0.0}  # sample 4 lost on the bus
+    arrivals = {0: [0], 1: [1, 2], 2: [], 3: [3], 4: [5], 5: [6]}  # period -> samples
+    for period, counters in arrivals.items():
+        t = period * h
+        for counter in counters:
+            view.receive(ImuSample(0.0, forces[counter], 0.0, counter, 0, t), t)
+        assert witness.check(t, rest) is None
+        assert witness._velocity == pytest.approx((0.0, 0.0), abs=1e-12), period
+    assert view.lost == 1 and view.received == 6
