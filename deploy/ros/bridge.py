@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -167,13 +168,18 @@ class RosBridge:
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
         commands, child_commands = context.Pipe()
+        wake, self._wake = context.Pipe(duplex=False)
+        # A nudge a period, never waited for: a ROS process that stopped reading fills the
+        # pipe, and the nudges are then dropped (it takes the ring whole when it reads again).
+        os.set_blocking(self._wake.fileno(), False)
         self.process = context.Process(
-            target=serve, args=(spec, child, child_commands), name="ros", daemon=True
+            target=serve, args=(spec, child, child_commands, wake), name="ros", daemon=True
         )
         with group_signals_blocked():
             self.process.start()
         child.close()
         child_commands.close()
+        wake.close()
         self.channel = RosChannel(target, commands, settings.twist_timeout, scenario.duration)
         self.figures: dict[str, Any] | None = None
         self._closed = False
@@ -206,13 +212,20 @@ class RosBridge:
         time; waited for in lockstep, as long as the ROS process lives."""
         ring = self.ring
         if ring.put(record) or not self.lockstep:
+            self._nudge()
             return
         header = ring._header
         while self.process.is_alive():
             header[2] -= 1  # not lost: it goes in once there is room
             time.sleep(WAIT_POLL)
             if ring.put(record):
+                self._nudge()
                 return
+
+    def _nudge(self) -> None:
+        """Wake the ROS process: a record waits (one write of 4 bytes, atomic on a pipe)."""
+        with contextlib.suppress(OSError):  # full (it is not reading) or closed (it died)
+            self._wake.send_bytes(b"")
 
     def set_start(self, start: float) -> None:
         """Real time: node time 0 is monotonic ``start``; stamps are the wall clock's (ROS
@@ -263,5 +276,6 @@ class RosBridge:
             self.process.kill()
             self.process.join(timeout=5)
         self._conn.close()
+        self._wake.close()
         self.channel.conn.close()
         self.ring.release()

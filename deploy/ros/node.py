@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import threading
@@ -39,7 +40,10 @@ from mecanum_hil.mecanum.protocol import AxisState, error_names
 log = logging.getLogger(__name__)
 
 POLL = 0.002
-"""How often the ring is taken [s]."""
+"""How often the ring is taken [s] where nothing says a record waits (the simulator's truth)."""
+IDLE_POLL = 0.05
+"""How often the ROS process takes the controller's ring without a nudge [s]: each record's
+put wakes it (``wake``); this only bounds a nudge lost to a full pipe."""
 ANSWER_TIMEOUT = 2.0
 """How long a service waits for the controller's answer [s]."""
 ROS_NICE = 5
@@ -508,8 +512,28 @@ def _reported(value: float, form: str = "{:.2f}") -> str:
     return "not reported" if math.isnan(value) else form.format(value)
 
 
-def serve(spec: BridgeSpec, conn: Any, commands: Any) -> None:
-    """The ROS process: publish what the ring holds until the run says it has ended."""
+def _woken(conn: Any, wake: Any, publisher: Publisher) -> bool:
+    """Wait for a nudge or a message of the run (IDLE_POLL at most); whether the run ends."""
+    try:
+        ready = multiprocessing.connection.wait([conn, wake], timeout=IDLE_POLL)
+        if wake in ready:
+            while wake.poll(0):
+                wake.recv_bytes()
+        if conn in ready:
+            message = conn.recv()
+            if isinstance(message, tuple) and message[0] == "offset":
+                publisher.stamp_offset = float(message[1])
+                return False
+            return True
+    except (EOFError, OSError):
+        return True
+    return False
+
+
+def serve(spec: BridgeSpec, conn: Any, commands: Any, wake: Any) -> None:
+    """The ROS process: publish what the ring holds until the run says it has ended, woken by
+    ``wake`` (a record was put) rather than polling: it then runs just after the loop's
+    period, not at random instants that may be the loop's next start."""
     ignore_group_signals()  # the run decides when this process ends, not the terminal
     parent = multiprocessing.parent_process()
     parent_death_signal(signal.SIGKILL)
@@ -537,16 +561,7 @@ def serve(spec: BridgeSpec, conn: Any, commands: Any) -> None:
     parent_death_signal(signal.SIGTERM)
     try:
         while True:
-            ending = False
-            try:
-                if conn.poll(POLL):
-                    message = conn.recv()
-                    if isinstance(message, tuple) and message[0] == "offset":
-                        publisher.stamp_offset = float(message[1])
-                    else:
-                        ending = True
-            except (EOFError, OSError):
-                ending = True
+            ending = _woken(conn, wake, publisher)
             publisher.publish(ring.take())
             if ending:
                 break
