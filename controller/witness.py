@@ -404,24 +404,24 @@ class Witness:
         return _loop_response(age, 0.0), abs(_loop_response(age, 1.0 / TRACK))
 
     def _body_impulse(self, gyro: float) -> tuple[float, float]:
-        """The specific force the samples since the last period integrate to, at the centre of
-        the wheels, body frame, offsets removed [m/s] (:meth:`_body_force`, over their time)."""
+        """The specific force the samples since the last period integrate to [m/s]
+        (:meth:`_to_body` over the time they cover)."""
         x, y, span = self.view.take()
+        return self._to_body(x, y, span, gyro)
+
+    def _body_force(self, sample: ImuSample, gyro: float) -> tuple[float, float]:
+        """The specific force of ``sample`` [m/s^2] (:meth:`_to_body` over a second)."""
+        return self._to_body(sample.accel_x, sample.accel_y, 1.0, gyro)
+
+    def _to_body(self, x: float, y: float, span: float, gyro: float) -> tuple[float, float]:
+        """The sensor's specific force ``x``, ``y`` integrated over ``span`` [s], at the centre
+        of the wheels, in the body frame, the offsets removed."""
         fx = x - self.accel_offset[0] * span
         fy = y - self.accel_offset[1] * span
         c, s = math.cos(self.imu.yaw), math.sin(self.imu.yaw)
         px, py = self.imu.position
         turning = gyro * gyro * span
         return c * fx - s * fy + turning * px, s * fx + c * fy + turning * py
-
-    def _body_force(self, sample: ImuSample, gyro: float) -> tuple[float, float]:
-        """The specific force at the centre of the wheels, body frame, offsets removed."""
-        fx = sample.accel_x - self.accel_offset[0]
-        fy = sample.accel_y - self.accel_offset[1]
-        c, s = math.cos(self.imu.yaw), math.sin(self.imu.yaw)
-        bx, by = c * fx - s * fy, s * fx + c * fy
-        px, py = self.imu.position
-        return bx + gyro * gyro * px, by + gyro * gyro * py
 
     def _heading_reason(self) -> str:
         window = self._window
