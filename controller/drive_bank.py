@@ -314,7 +314,9 @@ class DriveBank:
         drive.encoder_at = t
         drive.position = position
         drive.velocity = velocity
-        self.encoder_check.sample(drive.node, t, position, velocity, drive.command)
+        self.encoder_check.sample(
+            drive.node, t, position, velocity, drive.command, drive.round_trip
+        )
 
     @staticmethod
     def _record_gap(drive: DriveView, t: float) -> None:

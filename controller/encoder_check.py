@@ -16,9 +16,10 @@ live (its counts frozen, the velocity from another source) lags by a whole frame
 An interval that lags beyond it once or twice is a damaged or duplicated frame (a value
 corrupted within the plausible takes two intervals); ``CONFIRMATIONS`` intervals in a row stop
 the robot (``controller.encoder_check``). A frame repeated unchanged, position and velocity,
-while the wheel should move (its velocity, or a command that moved by more than
-``COMMAND_SPAN``, says so) is a frozen frame: an encoder moving at any speed gives another float
-every frame.
+while the wheel should move (its velocity says so, or a command that moved by more than
+``COMMAND_SPAN`` with ``REPEATS`` frames and the drive's round trip since: time for the command to
+reach it and for the frames it changes to come back) is a frozen frame: an encoder moving at any
+speed gives another float every frame.
 """
 
 from __future__ import annotations
@@ -63,6 +64,13 @@ class EncoderTrack:
     command_low: float = 0.0
     command_high: float = 0.0
     """The smallest and largest speed commanded while they repeat [rev/s]."""
+    commanded_repeats: int = 0
+    commanded_for: float | None = None
+    """Frames repeated, and for how long [s], since the command first moved by COMMAND_SPAN
+    while they repeat (None: it has not)."""
+    response: float = 0.0
+    """The drive's measured round trip [s]: a command reaches it half of it after it is sent,
+    and the frame it changes reaches the host the other half later."""
     warned: bool = False
 
 
@@ -86,12 +94,22 @@ class EncoderCheck:
         self.worst = 0.0
         """The largest share of its tolerance an interval's miss reached [-]."""
 
-    def sample(self, node: int, t: float, position: float, velocity: float, command: float) -> None:
+    def sample(
+        self,
+        node: int,
+        t: float,
+        position: float,
+        velocity: float,
+        command: float,
+        response: float | None = None,
+    ) -> None:
         """One frame of ``node`` received at t [s]: Pos_Estimate [rev], Vel_Estimate [rev/s];
-        ``command``: the speed last commanded to it [rev/s]."""
+        ``command``: the speed last commanded to it [rev/s]; ``response``: its measured round
+        trip [s], if known."""
         if self.mode == "off":
             return
         track = self.tracks.setdefault(node, EncoderTrack())
+        track.response = response or 0.0
         if track.at is None or t <= track.at:
             # The first frame, or one that arrived with the one before in the same read: the
             # interval runs from the frame before them.
@@ -128,6 +146,7 @@ class EncoderCheck:
         if not same:
             track.repeats = 0
             track.repeated_for = 0.0
+            track.commanded_repeats, track.commanded_for = 0, None
             return
         if track.repeats == 0:
             track.command_low = track.command_high = command
@@ -135,6 +154,11 @@ class EncoderCheck:
         track.repeated_for += dt
         track.command_low = min(track.command_low, command)
         track.command_high = max(track.command_high, command)
+        if track.commanded_for is not None:
+            track.commanded_repeats += 1
+            track.commanded_for += dt
+        elif track.command_high - track.command_low > COMMAND_SPAN:
+            track.commanded_for = 0.0
 
     def _why(self, track: EncoderTrack, velocity: float) -> str | None:
         """The likely cause of what the track shows, or None while it is consistent."""
@@ -142,7 +166,13 @@ class EncoderCheck:
         if track.repeats >= REPEATS:
             span = track.repeated_for
             moving = abs(velocity) * self.frame_period * track.repeats > QUANTIZATION_COUNTS * count
-            commanded = track.command_high - track.command_low > COMMAND_SPAN
+            # the wheel must have had the command that moved by COMMAND_SPAN, and the frames
+            # that answer it: REPEATS frames and the round trip since
+            commanded = (
+                track.commanded_for is not None
+                and track.commanded_repeats >= REPEATS
+                and track.commanded_for >= track.response
+            )
             if moving or commanded:
                 return (
                     f"its Get_Encoder_Estimates frame frozen: the same position "

@@ -248,3 +248,30 @@ def test_the_encoder_check_stays_quiet_on_the_shipped_scenarios(
     check = run.controller.bank.encoder_check
     assert check.verdict is None and run.controller.stop_reason is None
     assert 0.0 < check.worst < 0.5  # of the lag allowed, at most
+
+
+def test_a_frame_repeated_at_rest_is_frozen_only_once_the_command_had_time_to_act() -> None:
+    """At rest, the frames repeat until the wheel answers its command. A command that crossed
+    COMMAND_SPAN at the last frame (on a loaded host, 0 to 0.513 rev/s over 25 frames, the round
+    trip 73 ms) had named the frame frozen at once; it is named REPEATS frames and the round trip
+    later, where the frames still repeat."""
+    from mecanum_hil.controller.encoder_check import REPEATS, EncoderCheck
+
+    scenario = config.validate(scenario_data())
+    check = EncoderCheck(scenario)
+    trip = 0.073
+    commands = [0.02 * n for n in range(26)] + [0.6] * 20  # the span passes 0.5 rev/s at 26
+    named_at = None
+    for n, command in enumerate(commands):
+        check.sample(0, n * 0.023, 0.0825, 0.0, command, trip)  # frames 23 ms apart
+        if check.verdict is not None and named_at is None:
+            named_at = n
+    crossed = 26
+    assert named_at is not None and named_at >= crossed + REPEATS
+    assert (named_at - crossed) * 0.023 >= trip
+    assert "frame frozen" in check.verdict[1]
+    # the wheel answers in time: no verdict
+    quiet = EncoderCheck(scenario)
+    for n, command in enumerate(commands[: crossed + 3]):
+        quiet.sample(0, n * 0.023, 0.0825 + (0.001 * n if n > crossed else 0.0), 0.0, command, trip)
+    assert quiet.verdict is None
