@@ -158,10 +158,10 @@ def _row(runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     row: dict[str, Any] = {}
     p99s: dict[str, list[float]] = {}
     for variant, figures in runs.items():
-        measured = [f for f in figures if _p99(f) is not None]
-        p99s[variant] = sorted(p for f in measured if (p := _p99(f)) is not None)
-        ranked = sorted(measured, key=lambda f: _p99(f) or 0.0) or figures
-        row[variant] = ranked[(len(ranked) - 1) // 2]
+        ranked = sorted((p, n) for n, f in enumerate(figures) if (p := _p99(f)) is not None)
+        p99s[variant] = [p for p, _ in ranked]
+        order = [figures[n] for _, n in ranked] or figures
+        row[variant] = order[(len(order) - 1) // 2]
     row["p99_runs"] = p99s
     base, reader = p99s["without"], p99s["ros_stalled_reader"]
     row["p99_ratio"] = (
